@@ -1,0 +1,189 @@
+"""Multi-object tabletop scenes: objects on stable poses, random SE(2) placement, no overlap.
+
+Evo-NeRF B: each object rests on one of its most probable stable poses, at x, y uniform in ±0.2 m
+and yaw uniform in ±π/2, placed only where python-fcl finds it clear of the objects already there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import fcl
+import numpy as np
+import trimesh
+
+from configs import InputError
+from datasets.objects import GLASS_KINDS, GLASSWARE_KINDS, make_glassware
+
+__all__ = ["SceneConfig", "SceneObject", "Scene", "stable_poses", "compose_scene", "fcl_object", "in_collision"]
+
+
+@dataclass
+class SceneConfig:
+    """How scenes are composed."""
+
+    n_objects_min: int = 1
+    """fewest objects in a scene — 1, Evo-NeRF B"""
+    n_objects_max: int = 3
+    """most objects in a scene — 3, Evo-NeRF B"""
+    kinds: tuple[str, ...] = GLASS_KINDS
+    """procedural kinds to draw from — the glass ones; tape_dispenser is out of distribution (Evo-NeRF D.1)"""
+    placement_range_m: float = 0.2
+    """object x and y are uniform in ± this, metres — ±0.2 m, Evo-NeRF B"""
+    yaw_range_rad: float = math.pi / 2
+    """object yaw about z is uniform in ± this, radians — ±π/2, Evo-NeRF B"""
+    n_stable_poses: int = 10
+    """the most probable stable poses an object is placed on — 10, Evo-NeRF B"""
+    max_placement_tries: int = 200
+    """random placements tried per object before the scene is declared too crowded (our choice)"""
+
+
+@dataclass
+class SceneObject:
+    """One object of a scene: its mesh in its own frame and where it stands."""
+
+    object_id: int
+    """1-based id, as in the masks (0 is background)"""
+    kind: str
+    mesh: trimesh.Trimesh
+    T_world_obj: np.ndarray
+    """(4, 4) float64 pose of the object frame in the world frame"""
+    stable_pose: int = 0
+    """index of the stable pose it rests on, most probable first"""
+
+    def world_mesh(self) -> trimesh.Trimesh:
+        return self.mesh.copy().apply_transform(self.T_world_obj)
+
+
+@dataclass
+class Scene:
+    """Objects on the table (z = 0) and the seed that made them."""
+
+    objects: list[SceneObject]
+    seed: int | None = None
+
+    def world_meshes(self) -> list[trimesh.Trimesh]:
+        return [o.world_mesh() for o in self.objects]
+
+    def save(self, folder: Path) -> None:
+        """Write `scene.json` and one `meshes/<id>.ply` per object (object frame)."""
+        folder = Path(folder)
+        (folder / "meshes").mkdir(parents=True, exist_ok=True)
+        records = []
+        for obj in self.objects:
+            mesh_path = f"meshes/{obj.object_id:02d}_{obj.kind}.ply"
+            obj.mesh.export(folder / mesh_path)
+            records.append({
+                "object_id": obj.object_id,
+                "kind": obj.kind,
+                "mesh": mesh_path,
+                "stable_pose": obj.stable_pose,
+                "T_world_obj": np.asarray(obj.T_world_obj).tolist(),
+            })
+        (folder / "scene.json").write_text(json.dumps({"seed": self.seed, "objects": records}, indent=1))
+
+    @classmethod
+    def load(cls, folder: Path) -> "Scene":
+        folder = Path(folder)
+        path = folder / "scene.json"
+        if not path.is_file():
+            raise InputError(f"{folder}: no scene.json (not a rendered scene folder)")
+        data = json.loads(path.read_text())
+        objects = [
+            SceneObject(r["object_id"], r["kind"], trimesh.load(folder / r["mesh"], force="mesh"),
+                        np.asarray(r["T_world_obj"], dtype=np.float64), r.get("stable_pose", 0))
+            for r in data["objects"]
+        ]
+        return cls(objects, data.get("seed"))
+
+
+def stable_poses(mesh: trimesh.Trimesh, n: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """The `n` most probable stable poses of `mesh` on a plane, as trimesh computes them.
+
+    Returns:
+        transforms: (k, 4, 4) float64, each placing the mesh at rest on z = 0, k ≤ n.
+        probabilities: (k,) float64 quasi-static probabilities renormalised to sum to 1.
+    """
+    transforms, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1)
+    order = np.argsort(-probs, kind="stable")[:n]
+    transforms, probs = transforms[order], probs[order]
+    for T in transforms:  # rest exactly on the table, whatever trimesh's rounding
+        T[2, 3] -= (mesh.vertices @ T[:3, :3].T + T[:3, 3])[:, 2].min()
+    return transforms, probs / probs.sum()
+
+
+def fcl_object(mesh: trimesh.Trimesh, T_world_mesh: np.ndarray | None = None) -> fcl.CollisionObject:
+    """A python-fcl collision object of a mesh (BVH of its triangles) at a pose."""
+    model = fcl.BVHModel()
+    model.beginModel(len(mesh.vertices), len(mesh.faces))
+    model.addSubModel(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32))
+    model.endModel()
+    T = np.eye(4) if T_world_mesh is None else np.asarray(T_world_mesh)
+    return fcl.CollisionObject(model, fcl.Transform(T[:3, :3], T[:3, 3]))
+
+
+def in_collision(a: fcl.CollisionObject, b: fcl.CollisionObject) -> bool:
+    """Whether two fcl objects touch or intersect."""
+    return fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+
+
+def _yaw(angle: float, x: float, y: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
+
+
+def compose_scene(
+    config: SceneConfig,
+    rng: np.random.Generator,
+    meshes: dict[str, trimesh.Trimesh] | None = None,
+    n_objects: int | None = None,
+) -> Scene:
+    """Place objects one by one on stable poses at random SE(2) poses, clear of each other.
+
+    Args:
+        config: composition rules.
+        rng: the only source of randomness.
+        meshes: user meshes by name to draw from instead of procedural `config.kinds`.
+        n_objects: a fixed count instead of one uniform in [n_objects_min, n_objects_max].
+    """
+    unknown = [k for k in config.kinds if k not in GLASSWARE_KINDS]
+    if unknown and meshes is None:
+        raise InputError(f"scene.kinds: unknown kind(s) {unknown}; kinds: {', '.join(GLASSWARE_KINDS)}")
+    if meshes is not None and not meshes:
+        raise InputError("no object meshes to compose a scene from")
+    if n_objects is None:
+        n_objects = int(rng.integers(config.n_objects_min, config.n_objects_max + 1))
+    if n_objects < 1:
+        raise InputError(f"a scene needs at least one object, got {n_objects}")
+    objects: list[SceneObject] = []
+    placed: list[fcl.CollisionObject] = []
+    for object_id in range(1, n_objects + 1):
+        if meshes is None:
+            kind = str(rng.choice(list(config.kinds)))
+            mesh = make_glassware(kind, rng)
+        else:
+            kind = str(rng.choice(sorted(meshes)))
+            mesh = meshes[kind].copy()
+        poses, probs = stable_poses(mesh, config.n_stable_poses)
+        pose_index = int(rng.choice(len(probs), p=probs))
+        T_table_rest = poses[pose_index]
+        # Centre the footprint on the sampled (x, y) so the range applies to the object, not its frame.
+        rest_centre = (mesh.bounds.mean(0) @ T_table_rest[:3, :3].T + T_table_rest[:3, 3])
+        for _ in range(config.max_placement_tries):
+            x, y = rng.uniform(-config.placement_range_m, config.placement_range_m, size=2)
+            yaw = rng.uniform(-config.yaw_range_rad, config.yaw_range_rad)
+            centring = np.eye(4)
+            centring[:2, 3] = -rest_centre[:2]
+            T_world_obj = _yaw(yaw, x, y) @ centring @ T_table_rest
+            candidate = fcl_object(mesh, T_world_obj)
+            if not any(in_collision(candidate, other) for other in placed):
+                break
+        else:
+            raise InputError(f"could not place object {object_id} ({kind}) clear of the others in "
+                             f"{config.max_placement_tries} tries; use fewer objects")
+        placed.append(candidate)
+        objects.append(SceneObject(object_id, kind, mesh, T_world_obj, pose_index))
+    return Scene(objects)

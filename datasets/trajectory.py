@@ -1,0 +1,99 @@
+"""Capture trajectories of the wrist camera, and the pose noise of a real arm.
+
+Two presets: Evo-NeRF A.2's three sweeps about the workspace centre (52 views recorded on the real
+robot) and RGBGrasp's 90° approach arc that ends above the objects with fewer than 10 views.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from configs import InputError
+from evonerf.camera import look_at
+
+__all__ = ["TrajectoryConfig", "capture_poses", "perturb_pose", "intrinsics"]
+
+
+@dataclass
+class TrajectoryConfig:
+    """Where the wrist camera goes and what it sees."""
+
+    kind: Literal["evonerf", "rgbgrasp"] = "evonerf"
+    """evonerf: 3 sweeps of Evo-NeRF A.2; rgbgrasp: the 90° approach arc of RGBGrasp"""
+    n_views: int = 52
+    """views along the trajectory — 52 recorded on the real robot, Evo-NeRF B"""
+    radius_m: float = 0.55
+    """camera distance from the workspace centre, metres — our choice: the ±0.2 m workspace fills the view"""
+    theta_start_deg: float = -85.0
+    """azimuth at the start of a sweep, degrees, 0 = on the robot's side (−x) — −85°, Evo-NeRF A.2 (sign lost in the text)"""
+    theta_end_deg: float = 75.0
+    """azimuth at the end of a sweep, degrees — 75°, Evo-NeRF A.2"""
+    phi_start_deg: float = 15.0
+    """elevation above the table at the start of each sweep, degrees — 15°, Evo-NeRF A.2"""
+    phi_end_deg: float = 50.0
+    """elevation at the end of each sweep, degrees — 50°, Evo-NeRF A.2"""
+    n_sweeps: int = 3
+    """sweeps about the z axis, alternating direction — 3, Evo-NeRF A.2"""
+    arc_views: int = 8
+    """views on the RGBGrasp arc — fewer than 10, RGBGrasp"""
+    arc_start_deg: float = 0.0
+    """elevation where the RGBGrasp arc starts, degrees; it ends 90° later, straight above — RGBGrasp"""
+    width_px: int = 160
+    """image width, pixels — 1280 on the real robot (Evo-NeRF A.2); 160 in the cpu preset"""
+    height_px: int = 90
+    """image height, pixels — 720 on the real robot (Evo-NeRF A.2); 90 in the cpu preset"""
+    fov_x_deg: float = 69.0
+    """horizontal field of view, degrees — 69°, a RealSense D415-class colour camera (our choice)"""
+    noise_translation_m: float = 0.005
+    """rendered poses move uniformly within ± this on each axis, metres — ±5 mm, Evo-NeRF B"""
+    noise_rotation_deg: float = 5.0
+    """rendered poses turn uniformly within ± this about each axis, degrees — ±5°, Evo-NeRF B"""
+
+
+def intrinsics(config: TrajectoryConfig) -> np.ndarray:
+    """K (3, 3) for the configured image size and field of view, principal point at the centre."""
+    f = 0.5 * config.width_px / math.tan(math.radians(config.fov_x_deg) / 2)
+    return np.array([[f, 0, config.width_px / 2], [0, f, config.height_px / 2], [0, 0, 1]], dtype=np.float64)
+
+
+def _on_sphere(radius: float, theta_deg: np.ndarray, phi_deg: np.ndarray) -> np.ndarray:
+    theta, phi = np.radians(theta_deg), np.radians(phi_deg)
+    return np.stack([-radius * np.cos(phi) * np.cos(theta), radius * np.cos(phi) * np.sin(theta), radius * np.sin(phi)], -1)
+
+
+def capture_poses(config: TrajectoryConfig) -> list[np.ndarray]:
+    """Clean `T_world_cam` poses along the configured trajectory, each looking at the workspace centre."""
+    if config.kind == "evonerf":
+        if config.n_views < config.n_sweeps or config.n_sweeps < 1:
+            raise InputError(f"trajectory.n_views ({config.n_views}) must be at least n_sweeps ({config.n_sweeps})")
+        # Spread the views over the sweeps as evenly as counts allow.
+        counts = np.diff(np.linspace(0, config.n_views, config.n_sweeps + 1).round().astype(int))
+        eyes = []
+        for sweep, count in enumerate(counts):
+            s = np.linspace(0.0, 1.0, count)
+            theta = config.theta_start_deg + (config.theta_end_deg - config.theta_start_deg) * s
+            if sweep % 2 == 1:
+                theta = theta[::-1]  # the arm sweeps back and forth
+            phi = config.phi_start_deg + (config.phi_end_deg - config.phi_start_deg) * s
+            eyes.append(_on_sphere(config.radius_m, theta, phi))
+        eyes = np.concatenate(eyes)
+    else:
+        if config.arc_views < 2:
+            raise InputError(f"trajectory.arc_views must be at least 2, got {config.arc_views}")
+        phi = np.linspace(config.arc_start_deg, config.arc_start_deg + 90.0, config.arc_views)
+        eyes = _on_sphere(config.radius_m, np.zeros_like(phi), phi)
+    return [look_at(eye, np.zeros(3)) for eye in eyes]
+
+
+def perturb_pose(T_world_cam: np.ndarray, config: TrajectoryConfig, rng: np.random.Generator) -> np.ndarray:
+    """A copy of the pose moved and turned by uniform noise, as a real arm's pose estimate errs."""
+    T = np.array(T_world_cam, dtype=np.float64)
+    rotvec = np.radians(rng.uniform(-config.noise_rotation_deg, config.noise_rotation_deg, size=3))
+    T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix() @ T[:3, :3]
+    T[:3, 3] += rng.uniform(-config.noise_translation_m, config.noise_translation_m, size=3)
+    return T

@@ -1,0 +1,101 @@
+"""The single `evonerf` console script: one subcommand per job, options generated from configs.
+
+Each command lives in its own module of this package with `COMMAND` (its words), `HELP`,
+`SECTIONS` (the config sections it reads), `add_arguments(parser)` and `run(args, config)`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+import typing
+from pathlib import Path
+
+import configs
+from configs import InputError
+from evonerf.config import Config
+
+COMMANDS = (
+    "evonerf.cli.scene",
+)
+"""Modules of the registered subcommands, in the order `--help` lists them."""
+
+
+def _option_type(tp):
+    """An argparse converter for a config field type: YAML for anything structured."""
+    if tp in (int, float, str):
+        return tp
+    return configs.parse_value
+
+
+def add_config_options(parser: argparse.ArgumentParser, sections: tuple[str, ...]) -> None:
+    """Add --preset, --config and one --section.field option per config field of `sections`."""
+    group = parser.add_argument_group("configuration")
+    group.add_argument("--preset", default="cpu", help="config preset: cpu (default) or paper, or a YAML file")
+    group.add_argument("--config", type=Path, help="a YAML file laid over the preset")
+    hints = typing.get_type_hints(Config)
+    for section in sections:
+        for name, tp, default, doc in configs.leaf_fields(hints[section], f"{section}."):
+            group.add_argument(
+                "--" + name.replace("_", "-"),
+                dest=f"cfg:{name}",
+                type=_option_type(tp),
+                default=argparse.SUPPRESS,
+                metavar=getattr(tp, "__name__", "VALUE").upper(),
+                help=f"{doc} [default {default!r}]".replace("%", "%%"),
+            )
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    """The resolved config: defaults, preset, --config file, then command-line options."""
+    data = configs.load_preset(args.preset)
+    if args.config is not None:
+        data = configs.merge(data, configs.load_preset(args.config))
+    overrides: dict = {}
+    for dest, value in vars(args).items():
+        if dest.startswith("cfg:"):
+            node = overrides
+            *parents, leaf = dest[4:].split(".")
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = value
+    return configs.from_dict(Config, configs.merge(data, overrides))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="evonerf", description="Grasp glassware from RGB: evolving NeRF + Rad-Net."
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    tree = {(): parser.add_subparsers(title="commands", metavar="COMMAND", required=True)}
+    for module_name in COMMANDS:
+        module = importlib.import_module(module_name)
+        *groups, leaf = module.COMMAND
+        for depth in range(len(groups)):
+            key = tuple(groups[: depth + 1])
+            if key not in tree:
+                group_parser = tree[key[:-1]].add_parser(key[-1], help=module.GROUP_HELP)
+                tree[key] = group_parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
+        sub = tree[tuple(groups)].add_parser(leaf, help=module.HELP, description=module.HELP)
+        module.add_arguments(sub)
+        add_config_options(sub, module.SECTIONS)
+        sub.set_defaults(command=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        config = config_from_args(args)
+        args.command.run(args, config)
+    except (InputError, FileNotFoundError) as error:
+        print(f"evonerf: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,30 @@
+"""The root config of a run: one section per component, each defined next to what it configures.
+
+Presets in `configs/` and command-line options fill these sections; every run saves the whole
+resolved config as `config.yaml`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from datasets.render import RenderConfig
+from datasets.scene import SceneConfig
+from datasets.trajectory import TrajectoryConfig
+from radnet.heightmap import HeightmapConfig
+
+__all__ = ["Config"]
+
+
+@dataclass
+class Config:
+    """Every tunable number of evonerf, by section."""
+
+    seed: int = 0
+    """seed of everything random in the run (0 is a seed like any other)"""
+    device: str = "cpu"
+    """torch device for tensor work: cpu or cuda"""
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)
