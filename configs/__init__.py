@@ -33,6 +33,7 @@ __all__ = [
     "parse_overrides",
     "resolve",
     "save_yaml",
+    "atomic_write",
     "leaf_fields",
     "PRESETS",
     "parse_value",
@@ -232,15 +233,24 @@ def resolve(cls: type[T], preset: str | Path = "cpu", overrides: dict | None = N
     return from_dict(cls, data)
 
 
-def save_yaml(config: Any, path: str | Path) -> None:
-    """Write a config as plain YAML, atomically (temporary file, then rename)."""
+def atomic_write(path: str | Path, data: str | bytes) -> Path:
+    """Write a file so that a killed job leaves either the old file or the new one, never half."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = yaml.safe_dump(to_dict(config), sort_keys=False)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "wb" if isinstance(data, bytes) else "w") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_yaml(config: Any, path: str | Path) -> Path:
+    """Write a config as plain YAML, atomically."""
+    return atomic_write(path, yaml.safe_dump(to_dict(config), sort_keys=False))
 
 
 def leaf_fields(cls: type, prefix: str = "") -> list[tuple[str, Any, Any, str]]:

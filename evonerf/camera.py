@@ -8,14 +8,12 @@ camera axes on disk, converted on read and write), `images/*.png` and, where gro
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from configs import InputError
+from configs import InputError, atomic_write
 
 __all__ = ["Camera", "Frame", "Capture", "OPENGL_FROM_OPENCV", "look_at", "read_capture", "write_capture"]
 
@@ -121,13 +119,6 @@ class Capture:
         return Camera(self.K, self.frames[i].T_world_cam, self.width, self.height)
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def write_capture(folder: str | Path, capture: Capture) -> Path:
     """Write `transforms.json` (poses as OpenGL camera-to-world, as Instant-NGP expects)."""
     folder = Path(folder)
@@ -148,7 +139,7 @@ def write_capture(folder: str | Path, capture: Capture) -> Path:
         "w": int(capture.width), "h": int(capture.height), "camera_model": "OPENCV", "frames": frames,
     }
     path = folder / "transforms.json"
-    _atomic_write_text(path, json.dumps(data, indent=1))
+    atomic_write(path, json.dumps(data, indent=1))
     return path
 
 

@@ -36,16 +36,18 @@ def add_config_options(parser: argparse.ArgumentParser, sections: tuple[str, ...
     group.add_argument("--preset", default="cpu", help="config preset: cpu (default) or paper, or a YAML file")
     group.add_argument("--config", type=Path, help="a YAML file laid over the preset")
     hints = typing.get_type_hints(Config)
+    rows = [row for row in configs.leaf_fields(Config) if "." not in row[0]]  # seed, device
     for section in sections:
-        for name, tp, default, doc in configs.leaf_fields(hints[section], f"{section}."):
-            group.add_argument(
-                "--" + name.replace("_", "-"),
-                dest=f"cfg:{name}",
-                type=_option_type(tp),
-                default=argparse.SUPPRESS,
-                metavar=getattr(tp, "__name__", "VALUE").upper(),
-                help=f"{doc} [default {default!r}]".replace("%", "%%"),
-            )
+        rows += configs.leaf_fields(hints[section], f"{section}.")
+    for name, tp, default, doc in rows:
+        group.add_argument(
+            "--" + name.replace("_", "-"),
+            dest=f"cfg:{name}",
+            type=_option_type(tp),
+            default=argparse.SUPPRESS,
+            metavar=getattr(tp, "__name__", "VALUE").upper(),
+            help=f"{doc} [default {default!r}]".replace("%", "%%"),
+        )
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
