@@ -1,11 +1,38 @@
-"""Physically based renders of glass scenes with Mitsuba 3, with ground-truth depth and masks."""
+"""Physically based renders of glass scenes with Mitsuba 3, with ground-truth z-depth and object masks.
+
+Evo-NeRF B's randomisation: glass as a dielectric with the index of refraction of glass, random haze
+(a rough dielectric) and scratches, a table textured with two blended Voronoi patterns, 1–5 lights
+at random positions with random total power. A scene's `Look` (materials, lights, texture seed) is
+sampled once and kept, so the same table can be rendered again after objects move.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+import logging
+import math
+import subprocess
+import sys
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Literal
 
-__all__ = ["RenderConfig"]
+import numpy as np
+import trimesh
+
+from configs import InputError
+from datasets.objects import OPAQUE_KINDS
+from datasets.scene import Scene
+from datasets.textures import scratch_roughness, voronoi_background
+from evonerf.camera import Camera
+
+__all__ = ["RenderConfig", "Look", "View", "SceneRenderer", "sample_look", "render_views", "mitsuba_variant"]
+
+log = logging.getLogger(__name__)
+
+MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""Mitsuba's camera looks along +z with +y up and +x left: OpenCV's x and y flipped."""
 
 
 @dataclass
@@ -14,8 +41,8 @@ class RenderConfig:
 
     spp: int = 32
     """samples per pixel — 32 in the cpu preset (Evo-NeRF B lowered ray counts to the least that looks real)"""
-    variant: Literal["auto", "scalar_rgb", "llvm_ad_rgb"] = "auto"
-    """Mitsuba variant: auto takes llvm_ad_rgb where libLLVM loads (about 2× faster), else scalar_rgb"""
+    variant: Literal["auto", "scalar_rgb", "llvm_ad_rgb"] = "scalar_rgb"
+    """Mitsuba variant: scalar_rgb needs no system library and is bit-reproducible; auto takes llvm_ad_rgb where a libLLVM ≥ 16 loads"""
     max_depth: int = 12
     """longest light path, bounces — 12, our choice: enough for light to pass two glass walls both ways"""
     glass_ior: float = 1.5
@@ -30,13 +57,228 @@ class RenderConfig:
     """fewest lights — 1, Evo-NeRF B"""
     lights_max: int = 5
     """most lights — 5, Evo-NeRF B"""
-    total_power_min_w: float = 20.0
-    """least total intensity of the lights (point-light intensity, W/sr) — our choice, Evo-NeRF B randomises it"""
-    total_power_max_w: float = 60.0
-    """most total intensity of the lights (W/sr) — our choice"""
-    ambient: float = 0.15
+    total_intensity_min: float = 1.0
+    """least summed intensity of the point lights, W/sr — our choice; Evo-NeRF B randomises the total wattage"""
+    total_intensity_max: float = 4.0
+    """most summed intensity of the point lights, W/sr — our choice"""
+    ambient: float = 0.3
     """radiance of the constant environment that fills shadows — our choice"""
     texture_px: int = 512
     """side of the table's Voronoi texture, pixels — our choice"""
     table_size_m: float = 3.0
     """side of the textured table plane, metres — our choice: it fills every view of the trajectory"""
+
+
+@dataclass
+class Look:
+    """Everything random about a scene's appearance, as plain data (saved in scene.json)."""
+
+    background_seed: int
+    lights: list[dict]
+    """each {"position": [x, y, z], "intensity": W/sr}"""
+    materials: dict[int, dict] = field(default_factory=dict)
+    """by object id: {"type": "glass", "roughness", "scratch_seed" or None} or {"type": "opaque", "rgb"}"""
+
+    def to_json(self) -> dict:
+        data = asdict(self)
+        data["materials"] = {str(k): v for k, v in self.materials.items()}
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Look":
+        return cls(data["background_seed"], data["lights"], {int(k): v for k, v in data["materials"].items()})
+
+
+@dataclass
+class View:
+    """One rendered view with its ground truth."""
+
+    rgb: np.ndarray
+    """(H, W, 3) float32 in [0, 1], sRGB"""
+    depth: np.ndarray
+    """(H, W) float32 z-depth in metres, NaN where the ray leaves the scene"""
+    mask: np.ndarray
+    """(H, W) uint8 object id per pixel, 0 = table or background"""
+    camera: Camera
+    """the camera that really took the view (noisy pose)"""
+
+
+def sample_look(scene: Scene, config: RenderConfig, rng: np.random.Generator) -> Look:
+    """Sample lights, materials and the table texture seed for a scene."""
+    n_lights = int(rng.integers(config.lights_min, config.lights_max + 1))
+    total = rng.uniform(config.total_intensity_min, config.total_intensity_max)
+    shares = rng.dirichlet(np.ones(n_lights))
+    lights = [
+        {"position": [float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), float(rng.uniform(0.6, 1.6))],
+         "intensity": float(total * s)}
+        for s in shares
+    ]
+    materials = {}
+    for obj in scene.objects:
+        if obj.kind in OPAQUE_KINDS:
+            materials[obj.object_id] = {"type": "opaque", "rgb": [float(c) for c in rng.uniform(0.1, 0.9, 3)]}
+            continue
+        hazy = rng.random() < config.haze_probability
+        scratched = rng.random() < config.scratch_probability
+        materials[obj.object_id] = {
+            "type": "glass",
+            "roughness": float(rng.uniform(0.01, config.haze_roughness_max)) if hazy else 0.0,
+            "scratch_seed": int(rng.integers(2**31)) if scratched else None,
+        }
+    return Look(int(rng.integers(2**31)), lights, materials)
+
+
+@functools.cache
+def _llvm_works() -> bool:
+    """Whether Mitsuba's LLVM variant renders here: probed in a child process, since a too-old libLLVM aborts."""
+    probe = (
+        "import mitsuba as mi; mi.set_variant('llvm_ad_rgb');"
+        "mi.render(mi.load_dict({'type': 'scene', 'sphere': {'type': 'sphere'}}), spp=1)"
+    )
+    try:
+        return subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def mitsuba_variant(config: RenderConfig) -> str:
+    """Set and return the Mitsuba variant the config asks for (`auto` probes for LLVM once)."""
+    import mitsuba as mi
+
+    variant = config.variant
+    if variant == "auto":
+        variant = "llvm_ad_rgb" if _llvm_works() else "scalar_rgb"
+    if mi.variant() != variant:
+        mi.set_variant(variant)
+    return variant
+
+
+def _cylindrical_uv(vertices: np.ndarray) -> np.ndarray:
+    """(V, 2) texture coordinates wrapped around z, so scratches run around and along a glass."""
+    u = np.arctan2(vertices[:, 1], vertices[:, 0]) / (2 * math.pi) + 0.5
+    z = vertices[:, 2]
+    v = (z - z.min()) / max(float(np.ptp(z)), 1e-9)
+    return np.stack([u, v], axis=1)
+
+
+def _write_ply(path: Path, mesh: trimesh.Trimesh) -> None:
+    """Binary PLY with per-vertex texture coordinates, which Mitsuba reads."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype="<i4")
+    header = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
+        "property float x\nproperty float y\nproperty float z\nproperty float u\nproperty float v\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    vertex_data = np.concatenate([vertices, _cylindrical_uv(vertices)], axis=1).astype("<f4")
+    face_data = np.concatenate([np.full((len(faces), 1), 3, np.uint8), faces.view(np.uint8).reshape(len(faces), 12)], 1)
+    path.write_bytes(header.encode() + vertex_data.tobytes() + face_data.tobytes())
+
+
+def _bsdf(material: dict, config: RenderConfig) -> dict:
+    import mitsuba as mi
+
+    if material["type"] == "opaque":
+        return {"type": "plastic", "diffuse_reflectance": {"type": "rgb", "value": material["rgb"]}}
+    roughness, scratch_seed = material["roughness"], material["scratch_seed"]
+    if roughness == 0.0 and scratch_seed is None:
+        return {"type": "dielectric", "int_ior": config.glass_ior, "ext_ior": 1.0}
+    alpha: float | dict = max(roughness, 1e-3)
+    if scratch_seed is not None:
+        texture = scratch_roughness(256, max(roughness, 1e-3), np.random.default_rng(scratch_seed))
+        alpha = {"type": "bitmap", "bitmap": mi.Bitmap(texture), "raw": True, "filter_type": "nearest"}
+    return {"type": "roughdielectric", "distribution": "ggx", "alpha": alpha, "int_ior": config.glass_ior, "ext_ior": 1.0}
+
+
+def _scene_dict(scene: Scene, look: Look, config: RenderConfig, folder: Path) -> dict:
+    import mitsuba as mi
+
+    texture = voronoi_background(config.texture_px, np.random.default_rng(look.background_seed))
+    half = config.table_size_m / 2
+    spec: dict = {
+        "type": "scene",
+        "table": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f().scale([half, half, 1.0]),
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(texture), "raw": False}},
+        },
+        "ambient": {"type": "constant", "radiance": {"type": "rgb", "value": [config.ambient] * 3}},
+    }
+    for i, light in enumerate(look.lights):
+        spec[f"light_{i}"] = {"type": "point", "position": light["position"],
+                              "intensity": {"type": "rgb", "value": [light["intensity"]] * 3}}
+    for obj in scene.objects:
+        path = folder / f"object_{obj.object_id}.ply"
+        _write_ply(path, obj.mesh)
+        spec[f"object_{obj.object_id}"] = {
+            "type": "ply", "filename": str(path), "to_world": mi.ScalarTransform4f(np.asarray(obj.T_world_obj)),
+            "bsdf": _bsdf(look.materials[obj.object_id], config),
+        }
+    return spec
+
+
+def _sensor(camera: Camera, spp: int, centre_samples: bool) -> dict:
+    import mitsuba as mi
+
+    K = camera.K
+    if not (math.isclose(K[0, 2], camera.width / 2) and math.isclose(K[1, 2], camera.height / 2)):
+        raise InputError("the renderer needs the principal point at the image centre")
+    if not math.isclose(K[0, 0], K[1, 1], rel_tol=1e-6):
+        raise InputError("the renderer needs square pixels (fl_x == fl_y)")
+    fov_x = math.degrees(2 * math.atan(camera.width / (2 * K[0, 0])))
+    sampler = {"type": "stratified", "sample_count": 1, "jitter": False} if centre_samples else {"type": "independent", "sample_count": spp}
+    return {
+        "type": "perspective", "fov": fov_x, "fov_axis": "x", "near_clip": 1e-3, "far_clip": 100.0,
+        "to_world": mi.ScalarTransform4f(camera.T_world_cam @ MITSUBA_FROM_OPENCV),
+        "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height, "rfilter": {"type": "box"},
+                 "pixel_format": "rgb"},
+        "sampler": sampler,
+    }
+
+
+def _linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055).astype(np.float32)
+
+
+class SceneRenderer:
+    """A scene loaded into Mitsuba once, rendered from any number of cameras.
+
+    Args:
+        scene: objects and their poses.
+        look: lights, materials and table texture from `sample_look`.
+        config: render settings.
+    """
+
+    def __init__(self, scene: Scene, look: Look, config: RenderConfig) -> None:
+        import mitsuba as mi
+
+        self.config = config
+        self.variant = mitsuba_variant(config)
+        with tempfile.TemporaryDirectory(prefix="evonerf_render_") as tmp:
+            self._scene = mi.load_dict(_scene_dict(scene, look, config, Path(tmp)))
+        self._path_tracer = mi.load_dict({"type": "path", "max_depth": config.max_depth})
+        self._aov = mi.load_dict({"type": "aov", "aovs": "p:position,s:shape_index"})
+        # shape_index is 1-based into scene.shapes(), 0 where the ray escapes.
+        ids = [0] + [int(s.id().split("_")[1]) if s.id().startswith("object_") else 0 for s in self._scene.shapes()]
+        self._shape_to_object = np.array(ids, dtype=np.uint8)
+
+    def render(self, camera: Camera, seed: int = 0) -> View:
+        """RGB (path traced, `config.spp` samples), z-depth and object mask (one ray per pixel centre)."""
+        import mitsuba as mi
+
+        sensor = mi.load_dict(_sensor(camera, self.config.spp, centre_samples=False))
+        linear = np.array(mi.render(self._scene, sensor=sensor, integrator=self._path_tracer, seed=seed))
+        gt_sensor = mi.load_dict(_sensor(camera, 1, centre_samples=True))
+        gt = np.array(mi.render(self._scene, sensor=gt_sensor, integrator=self._aov, seed=0))
+        shape_index = np.rint(gt[..., 3]).astype(np.int64)
+        T_cam_world = np.linalg.inv(camera.T_world_cam)
+        z = gt[..., :3] @ T_cam_world[2, :3] + T_cam_world[2, 3]
+        depth = np.where(shape_index > 0, z, np.nan).astype(np.float32)
+        return View(_linear_to_srgb(linear[..., :3]), depth, self._shape_to_object[shape_index], camera)
+
+
+def render_views(scene: Scene, look: Look, cameras: list[Camera], config: RenderConfig, seed: int = 0) -> list[View]:
+    """Render every camera's view of `scene`; view i uses sampler seed `seed + i`."""
+    renderer = SceneRenderer(scene, look, config)
+    return [renderer.render(camera, seed + i) for i, camera in enumerate(cameras)]

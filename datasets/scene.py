@@ -15,7 +15,7 @@ import fcl
 import numpy as np
 import trimesh
 
-from configs import InputError
+from configs import InputError, atomic_write
 from datasets.objects import GLASS_KINDS, GLASSWARE_KINDS, make_glassware
 
 __all__ = ["SceneConfig", "SceneObject", "Scene", "stable_poses", "compose_scene", "fcl_object", "in_collision"]
@@ -68,8 +68,8 @@ class Scene:
     def world_meshes(self) -> list[trimesh.Trimesh]:
         return [o.world_mesh() for o in self.objects]
 
-    def save(self, folder: Path) -> None:
-        """Write `scene.json` and one `meshes/<id>.ply` per object (object frame)."""
+    def save(self, folder: Path, extra: dict | None = None) -> None:
+        """Write `scene.json` (objects, poses and any `extra` fields) and `meshes/<id>_<kind>.ply` (object frame)."""
         folder = Path(folder)
         (folder / "meshes").mkdir(parents=True, exist_ok=True)
         records = []
@@ -83,7 +83,8 @@ class Scene:
                 "stable_pose": obj.stable_pose,
                 "T_world_obj": np.asarray(obj.T_world_obj).tolist(),
             })
-        (folder / "scene.json").write_text(json.dumps({"seed": self.seed, "objects": records}, indent=1))
+        data = {"seed": self.seed, "objects": records, **(extra or {})}
+        atomic_write(folder / "scene.json", json.dumps(data, indent=1))
 
     @classmethod
     def load(cls, folder: Path) -> "Scene":
