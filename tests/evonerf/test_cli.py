@@ -1,0 +1,51 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from evonerf.cli import main
+
+
+def test_help_lists_commands(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "scene" in out
+
+
+def test_option_help_comes_from_config_docstrings(capsys):
+    with pytest.raises(SystemExit):
+        main(["scene", "render", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "--trajectory.n-views" in out
+    assert "52 recorded on the real robot, Evo-NeRF B" in out
+
+
+def test_scene_render_smoke(tmp_path):
+    out = tmp_path / "scene"
+    code = main(["scene", "render", "--objects", "2", "--seed", "0", "--views", "3", "--out", str(out), "--no-progress",
+                 "--trajectory.width-px", "48", "--trajectory.height-px", "27", "--render.spp", "2",
+                 "--render.texture-px", "64"])
+    assert code == 0
+    saved = yaml.safe_load((out / "config.yaml").read_text())
+    assert saved["trajectory"]["width_px"] == 48 and saved["trajectory"]["n_views"] == 3
+    assert len(json.loads((out / "transforms.json").read_text())["frames"]) == 3
+    assert len(json.loads((out / "scene.json").read_text())["objects"]) == 2
+    assert np.load(out / "depth" / "0000.npy").shape == (27, 48)
+    assert (out / "contact_sheet.png").stat().st_size > 0
+
+
+def test_bad_config_is_one_clear_message(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("render:\n  sppp: 3\n")
+    result = subprocess.run([sys.executable, "-m", "evonerf", "scene", "render", "--out", str(tmp_path / "o"),
+                             "--config", str(bad)], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "unknown config key 'render.sppp'; did you mean 'render.spp'?" in result.stderr
+    assert "Traceback" not in result.stderr
+    wrong_type = subprocess.run([sys.executable, "-m", "evonerf", "scene", "render", "--out", str(tmp_path / "o"),
+                                 "--render.spp", "many"], capture_output=True, text=True)
+    assert wrong_type.returncode != 0 and "Traceback" not in wrong_type.stderr
