@@ -1,0 +1,41 @@
+"""Rad-Net: equivariant grasp networks on top-down heightmaps (Evo-NeRF C, after Zhu et al. 2022).
+
+`RadNet` holds a C8 location U-Net and a C16/C2 rotation ResNet (e2cnn); `predict` turns a heightmap into
+world-frame `TopDownGrasp`s; `load` rebuilds a net from a checkpoint. No NeRF, pybullet or Lightning here.
+Names load on first use, so `radnet.heightmap` and `radnet.config` import without torch or e2cnn.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_SOURCES = {
+    "RadNet": "radnet.model",
+    "load": "radnet.model",
+    "save": "radnet.model",
+    "RadNetConfig": "radnet.config",
+    "PredictConfig": "radnet.config",
+    "HeightmapConfig": "radnet.heightmap",
+    "HeightmapSpec": "radnet.heightmap",
+    "TopDownGrasp": "radnet.heightmap",
+    "wrap_angle": "radnet.heightmap",
+    "predict": "radnet.predict",
+    "predict_maps": "radnet.predict",
+    "fill_heightmap": "radnet.predict",
+    "object_mask": "radnet.predict",
+    "extract_patches": "radnet.predict",
+}
+
+__all__ = list(_SOURCES)
+
+
+def __getattr__(name: str):
+    if name not in _SOURCES:
+        raise AttributeError(f"module 'radnet' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_SOURCES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

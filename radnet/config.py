@@ -1,0 +1,52 @@
+"""Config sections of Rad-Net: the architecture (carried by every checkpoint) and grasp extraction.
+
+Kept free of torch and e2cnn imports so `evonerf.config` stays cheap to import.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["RadNetConfig", "PredictConfig"]
+
+
+@dataclass
+class RadNetConfig:
+    """Architecture of the two equivariant nets; a checkpoint stores it so it can be rebuilt."""
+
+    location_group_order: int = 8
+    """order N of the rotation group C_N of the location U-Net — 8, Evo-NeRF C.2"""
+    location_widths: tuple[int, ...] = (8, 16, 32, 64)
+    """regular C8 fields per U-Net level (×8 channels each), one level per entry, halving resolution —
+    our choice, sized like Zhu et al. 2022 (Evo-NeRF C.2 gives no widths); the cpu preset halves it"""
+    rotation_group_order: int = 16
+    """order N of the rotation group C_N of the rotation ResNet — 16, Evo-NeRF C.2"""
+    rotation_quotient_order: int = 2
+    """order M of the subgroup C_M the rotation output is quotiented by: C16/C2 gives 8 bins over [0, π) —
+    Evo-NeRF C.2"""
+    rotation_widths: tuple[int, ...] = (8, 16, 16, 32)
+    """regular C16 fields (×16 channels) of the rotation ResNet's four residual blocks (stem conv + 4 × 2 convs =
+    9 layers, Evo-NeRF C.2); each block after the first halves the resolution — our choice of widths"""
+    patch_px: int = 32
+    """side of the square patch the rotation net reads, centred on the chosen pixel, pixels — our choice
+    (14.4 cm at 4.5 mm/px, wider than the largest cup); pooling makes other sizes work (Evo-NeRF C.2)"""
+    height_scale_m: float = 0.1
+    """heights are divided by this before the first layer so inputs are O(1), metres — our choice"""
+
+
+@dataclass
+class PredictConfig:
+    """Turning the two nets' outputs into world-frame top-down grasps."""
+
+    nms_radius_px: int = 6
+    """non-maximum suppression: no two returned grasps are closer than this, pixels — our choice (2.7 cm)"""
+    object_min_height_m: float = 0.005
+    """pixels lower than this above the table are not objects and never grasped, metres — our choice"""
+    max_height_m: float = 0.35
+    """heights above this are clipped to it (floaters), metres — 0.35, Evo-NeRF C.1"""
+    grasp_depth_m: float = 0.02
+    """the grasp centre sits this far below the surface seen at the pixel, metres — our choice"""
+    min_grasp_z_m: float = 0.005
+    """lowest grasp centre above the table, metres — our choice (the fingers must not hit the table)"""
+    gripper_width_m: float = 0.08
+    """jaw opening of every returned grasp, metres — our choice (a typical parallel-jaw stroke)"""

@@ -1,0 +1,150 @@
+"""From a heightmap to world-frame top-down grasps: NaN fill, object mask, NMS, patch angles.
+
+NaN fill rule (`fill_heightmap`): a pixel where nothing was seen (NaN) is taken to be bare table,
+height 0 — a NeRF ray that never reaches transmittance 0.9 has passed through empty space; heights below 0
+become 0 and heights above `max_height_m` (floaters, Evo-NeRF C.1) are clipped to it. Pixels that were NaN
+or lower than `object_min_height_m` are not objects and are never returned as grasps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from configs import InputError
+from radnet import groups
+from radnet.config import PredictConfig
+from radnet.heightmap import HeightmapSpec, TopDownGrasp
+from radnet.model import RadNet
+
+__all__ = ["fill_heightmap", "object_mask", "extract_patches", "nms_peaks", "predict", "predict_maps"]
+
+
+def fill_heightmap(heightmap_m: np.ndarray, max_height_m: float = 0.35) -> np.ndarray:
+    """(H, W) float32 heights with NaN → 0 (table), clipped to [0, max_height_m]; a new array."""
+    h = np.asarray(heightmap_m, dtype=np.float32)
+    return np.clip(np.nan_to_num(h, nan=0.0, posinf=max_height_m, neginf=0.0), 0.0, max_height_m)
+
+
+def object_mask(heightmap_m: np.ndarray, min_height_m: float = 0.005) -> np.ndarray:
+    """(H, W) bool: pixels with a surface seen at least `min_height_m` above the table."""
+    h = np.asarray(heightmap_m, dtype=np.float32)
+    return np.isfinite(h) & (np.nan_to_num(h, nan=0.0) >= min_height_m)
+
+
+def extract_patches(heightmaps: torch.Tensor, centres: torch.Tensor, size: int) -> torch.Tensor:
+    """Square patches around pixels, zero (table) outside the map.
+
+    Args:
+        heightmaps: (B, 1, H, W) float32, NaN filled.
+        centres: (N, 3) int64 rows (b, v, u); the patch covers rows v - size//2 ... v + (size-1)//2.
+        size: patch side, pixels.
+
+    Returns:
+        (N, 1, size, size) float32.
+    """
+    lo = size // 2
+    hi = size - lo
+    padded = F.pad(heightmaps, (lo, hi, lo, hi))
+    offsets = torch.arange(size, device=heightmaps.device)
+    b, v, u = centres[:, 0], centres[:, 1], centres[:, 2]
+    rows = (v[:, None] + offsets[None, :])[:, :, None]  # padded index of row v - lo + i
+    cols = (u[:, None] + offsets[None, :])[:, None, :]
+    return padded[b[:, None, None], 0, rows, cols][:, None]
+
+
+def nms_peaks(score: np.ndarray, k: int, radius_px: int) -> list[tuple[int, int]]:
+    """Up to `k` pixels (v, u) of highest score, greedily, no two within `radius_px`; -inf is never chosen."""
+    order = np.argsort(score, axis=None)[::-1]
+    chosen: list[tuple[int, int]] = []
+    for flat in order:
+        if len(chosen) >= k:
+            break
+        v, u = divmod(int(flat), score.shape[1])
+        if not np.isfinite(score[v, u]):
+            break
+        if all((v - cv) ** 2 + (u - cu) ** 2 > radius_px**2 for cv, cu in chosen):
+            chosen.append((v, u))
+    return chosen
+
+
+@torch.no_grad()
+def predict_maps(net: RadNet, heightmap_m: np.ndarray, config: PredictConfig | None = None) -> np.ndarray:
+    """(H, W) float32 success probability of the location net, 0 where there is no object."""
+    config = config or PredictConfig()
+    h = _check(heightmap_m, net)
+    filled = fill_heightmap(h, config.max_height_m)
+    x = torch.from_numpy(filled)[None, None].to(_device(net))
+    prob = torch.sigmoid(net.location(x))[0, 0].cpu().numpy()
+    return np.where(object_mask(h, config.object_min_height_m), prob, 0.0).astype(np.float32)
+
+
+@torch.no_grad()
+def predict(
+    net: RadNet,
+    heightmap_m: np.ndarray,
+    metres_per_px: float,
+    k: int = 1,
+    config: PredictConfig | None = None,
+    centre_xy: tuple[float, float] = (0.0, 0.0),
+) -> list[TopDownGrasp]:
+    """The `k` best top-down grasps of a heightmap, best first (fewer if fewer objects pixels survive NMS).
+
+    Args:
+        net: a `RadNet` (or its `export()`), used in eval mode.
+        heightmap_m: (S, S) float32 height above the table, metres, NaN = nothing seen; `H[v, u]`, u along
+            world +x, v along world −y (`radnet.heightmap`). S a multiple of `net.multiple_px`.
+        metres_per_px: pixel pitch of the heightmap.
+        k: number of grasps wanted.
+        config: NMS, masking and grasp-geometry settings.
+        centre_xy: world (x, y) of the heightmap centre, metres.
+
+    Returns:
+        `TopDownGrasp`s: world x, y; z = surface height − `grasp_depth_m` (at least `min_grasp_z_m`); theta the
+        centre of the best rotation bin; width `gripper_width_m`; confidence = the location net's success
+        probability at the pixel, in [0, 1]. Empty if no pixel is an object.
+    """
+    config = config or PredictConfig()
+    if k < 1:
+        raise InputError(f"k must be at least 1, got {k}")
+    if not metres_per_px > 0:
+        raise InputError(f"metres_per_px must be positive, got {metres_per_px}")
+    h = _check(heightmap_m, net)
+    was_training = net.training
+    net.eval()
+    filled = fill_heightmap(h, config.max_height_m)
+    x = torch.from_numpy(filled)[None, None].to(_device(net))
+    prob = torch.sigmoid(net.location(x))[0, 0].cpu().numpy()
+    score = np.where(object_mask(h, config.object_min_height_m), prob, -np.inf)
+    peaks = nms_peaks(score, k, config.nms_radius_px)
+    if not peaks:
+        net.train(was_training)
+        return []
+    centres = torch.tensor([(0, v, u) for v, u in peaks], dtype=torch.int64, device=x.device)
+    logits = net.rotation(extract_patches(x, centres, net.config.patch_px)).cpu().numpy()
+    net.train(was_training)
+    angles = groups.bin_angles(net.bins)
+    spec = HeightmapSpec(h.shape[0], metres_per_px, centre_xy)
+    grasps = []
+    for (v, u), row in zip(peaks, logits, strict=True):
+        wx, wy = spec.pixel_to_world(u, v)
+        z = max(float(filled[v, u]) - config.grasp_depth_m, config.min_grasp_z_m)
+        theta = float(angles[int(np.argmax(row))]) % math.pi
+        grasps.append(TopDownGrasp(float(wx), float(wy), z, theta, config.gripper_width_m, float(prob[v, u])))
+    return grasps
+
+
+def _device(net: torch.nn.Module) -> torch.device:
+    return next(net.parameters()).device
+
+
+def _check(heightmap_m: np.ndarray, net: RadNet) -> np.ndarray:
+    h = np.asarray(heightmap_m, dtype=np.float32)
+    if h.ndim != 2 or h.shape[0] != h.shape[1]:
+        raise InputError(f"heightmap must be a square (S, S) array of heights in metres, got shape {h.shape}")
+    if h.shape[0] % net.multiple_px:
+        raise InputError(f"heightmap side {h.shape[0]} px is not a multiple of {net.multiple_px} (the U-Net depth)")
+    return h

@@ -1,0 +1,55 @@
+"""The rotation net: a 9-layer equivariant ResNet on C16 whose output lives in the quotient C16/C2.
+
+A patch centred on the chosen pixel goes through a stem conv and four residual blocks (1 + 4×2 = 9 conv
+layers), is averaged over space (so any patch size works) and mapped by an equivariant 1×1 layer — the
+extra fully connected layer of Evo-NeRF C.2 — to one quotient field: 8 logits, one per grasp angle bin
+k·π/8, which roll by one bin per 22.5° turn of the patch.
+"""
+
+from __future__ import annotations
+
+import torch
+from e2cnn import nn as enn
+from torch import nn
+
+from radnet import groups
+from radnet.config import RadNetConfig
+from radnet.layers import ResBlock, conv
+
+__all__ = ["RotationNet"]
+
+
+class RotationNet(nn.Module):
+    """Patch → per-bin grasp-success logits.
+
+    Args:
+        config: the architecture; `rotation_widths` gives the regular fields of the four blocks.
+    """
+
+    def __init__(self, config: RadNetConfig):
+        super().__init__()
+        order = config.rotation_group_order
+        widths = config.rotation_widths
+        if len(widths) < 1:
+            raise ValueError("rotation_widths needs at least one block")
+        types = [groups.regular_type(order, w) for w in widths]
+        self.in_type = groups.trivial_type(order, 1)
+        self.bins = groups.n_bins(order, config.rotation_quotient_order)
+        stem = [conv(self.in_type, types[0]), enn.InnerBatchNorm(types[0]), enn.ReLU(types[0], inplace=True)]
+        blocks = []
+        for i, t in enumerate(types):
+            if i > 0:
+                blocks.append(enn.PointwiseMaxPool(types[i - 1], 2))
+            blocks.append(ResBlock(types[max(i - 1, 0)], t))
+        self.body = nn.Sequential(enn.SequentialModule(*stem), *blocks)
+        self.pool = enn.PointwiseAdaptiveAvgPool(types[-1], 1)
+        self.fc = conv(types[-1], groups.quotient_type(order, config.rotation_quotient_order), 1, bias=True)
+        self.equivariant = True
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 1, P, P) scaled heights → (B, bins) logits."""
+        if self.equivariant:
+            x = enn.GeometricTensor(x, self.in_type)
+        x = self.fc(self.pool(self.body(x)))
+        x = x.tensor if self.equivariant else x
+        return x.flatten(1)
