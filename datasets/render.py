@@ -9,8 +9,11 @@ sampled once and kept, so the same table can be rendered again after objects mov
 from __future__ import annotations
 
 import functools
+import glob
 import logging
 import math
+import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -128,12 +131,26 @@ def sample_look(scene: Scene, config: RenderConfig, rng: np.random.Generator) ->
     return Look(int(rng.integers(2**31)), lights, materials)
 
 
+def _find_libllvm() -> str | None:
+    """The newest system libLLVM that Dr.Jit can use (≥ 16; older ones abort on its kernels)."""
+    found = []
+    for pattern in ("/usr/lib/*/libLLVM-*.so*", "/usr/lib/llvm-*/lib/libLLVM-*.so*", "/usr/lib64/libLLVM-*.so*"):
+        for path in glob.glob(pattern):
+            match = re.search(r"libLLVM-(\d+)", path)
+            if match and int(match.group(1)) >= 16:
+                found.append((int(match.group(1)), path))
+    return max(found)[1] if found else None
+
+
 @functools.cache
 def _llvm_works() -> bool:
-    """Whether Mitsuba's LLVM variant renders here: probed in a child process, since a too-old libLLVM aborts."""
+    """Whether Mitsuba's LLVM variant renders here: probed in a child process, since a bad libLLVM aborts."""
+    if "DRJIT_LIBLLVM_PATH" not in os.environ and (path := _find_libllvm()):
+        os.environ["DRJIT_LIBLLVM_PATH"] = path
     probe = (
         "import mitsuba as mi; mi.set_variant('llvm_ad_rgb');"
-        "mi.render(mi.load_dict({'type': 'scene', 'sphere': {'type': 'sphere'}}), spp=1)"
+        "mi.render(mi.load_dict({'type': 'scene', 'sphere': {'type': 'sphere'},"
+        "'integrator': {'type': 'path'},'sensor': {'type': 'perspective', 'film': {'type': 'hdrfilm', 'width': 4, 'height': 4}}}), spp=1)"
     )
     try:
         return subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=120).returncode == 0
@@ -241,6 +258,26 @@ def _linear_to_srgb(x: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055).astype(np.float32)
 
 
+def _shape_index_lookup(mi_scene) -> np.ndarray:
+    """Object id (0 for the table) by the value of Mitsuba's shape_index AOV; index 0 means no hit.
+
+    Scalar variants count the scene's shapes from 1; vectorised ones report each shape's registry id.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    shapes = mi_scene.shapes()
+    if mi.variant().startswith("scalar"):
+        keys = list(range(1, len(shapes) + 1))
+    else:
+        keys = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0]) for shape in shapes]
+    lookup = np.zeros(max(keys) + 1, dtype=np.uint8)
+    for key, shape in zip(keys, shapes):
+        if shape.id().startswith("object_"):
+            lookup[key] = int(shape.id().split("_")[1])
+    return lookup
+
+
 class SceneRenderer:
     """A scene loaded into Mitsuba once, rendered from any number of cameras.
 
@@ -259,9 +296,7 @@ class SceneRenderer:
             self._scene = mi.load_dict(_scene_dict(scene, look, config, Path(tmp)))
         self._path_tracer = mi.load_dict({"type": "path", "max_depth": config.max_depth})
         self._aov = mi.load_dict({"type": "aov", "aovs": "p:position,s:shape_index"})
-        # shape_index is 1-based into scene.shapes(), 0 where the ray escapes.
-        ids = [0] + [int(s.id().split("_")[1]) if s.id().startswith("object_") else 0 for s in self._scene.shapes()]
-        self._shape_to_object = np.array(ids, dtype=np.uint8)
+        self._shape_to_object = _shape_index_lookup(self._scene)
 
     def render(self, camera: Camera, seed: int = 0) -> View:
         """RGB (path traced, `config.spp` samples), z-depth and object mask (one ray per pixel centre)."""

@@ -84,3 +84,20 @@ def test_images_rendered_from_noisy_poses_recorded_clean(tmp_path):
         T_true = np.asarray(frame.extra["T_world_cam_true"]) @ np.diag([1.0, -1, -1, 1])
         offset = np.abs(T_true[:3, 3] - T_clean[:3, 3])
         assert 0 < offset.max() <= TINY_TRAJECTORY.noise_translation_m + 1e-12
+
+
+@pytest.mark.skipif(not __import__("datasets.render", fromlist=["_llvm_works"])._llvm_works(),
+                    reason="Mitsuba's LLVM variant needs libLLVM >= 16")
+def test_llvm_variant_agrees_with_scalar(rendered):
+    scene, views = rendered
+    rng = np.random.default_rng(0)
+    compose_scene(SceneConfig(), rng, n_objects=3)
+    look = sample_look(scene, TINY_RENDER, rng)
+    camera = views[1].camera
+    import dataclasses
+
+    scalar = SceneRenderer(scene, look, TINY_RENDER).render(camera, 0)
+    llvm = SceneRenderer(scene, look, dataclasses.replace(TINY_RENDER, variant="llvm_ad_rgb")).render(camera, 0)
+    SceneRenderer(scene, look, TINY_RENDER)  # back to the scalar variant for the other tests
+    assert np.array_equal(scalar.mask, llvm.mask)
+    assert np.nanmax(np.abs(scalar.depth - llvm.depth)) < 1e-4
