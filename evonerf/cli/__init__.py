@@ -19,6 +19,8 @@ from evonerf.config import Config
 
 COMMANDS = (
     "evonerf.cli.scene",
+    "evonerf.cli.train",
+    "evonerf.cli.predict",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 
@@ -34,7 +36,7 @@ def add_config_options(parser: argparse.ArgumentParser, sections: tuple[str, ...
     """Add --preset, --config and one --section.field option per config field of `sections`."""
     group = parser.add_argument_group("configuration")
     group.add_argument("--preset", default="cpu", help="config preset: cpu (default) or paper, or a YAML file")
-    group.add_argument("--config", type=Path, help="a YAML file laid over the preset")
+    group.add_argument("--config", help="a YAML file (or a shipped preset such as rgbgrasp) laid over the preset")
     hints = typing.get_type_hints(Config)
     rows = [row for row in configs.leaf_fields(Config) if "." not in row[0]]  # seed, device
     for section in sections:

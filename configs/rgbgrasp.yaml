@@ -1,0 +1,5 @@
+# RGBGrasp's capture (Liu et al. 2023): a 90° approach arc ending above the objects, few views.
+# Lay it over a preset: `evonerf scene render --config rgbgrasp ...`.
+trajectory:
+  kind: rgbgrasp
+  arc_views: 8

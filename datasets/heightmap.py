@@ -1,0 +1,28 @@
+"""Ground-truth top-down heightmaps: one vertical ray per pixel centre, cast against the scene meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from datasets.scene import Scene
+from radnet.heightmap import HeightmapSpec
+
+__all__ = ["gt_heightmap"]
+
+
+def gt_heightmap(scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> np.ndarray:
+    """Height above the table of the highest surface under each pixel centre, (H, W) float32 metres.
+
+    Rays start at `ceiling_m` (the height above which NeRF depth ignores density, Evo-NeRF C.1) and
+    point down; where they meet no object they meet the table, height 0.
+    """
+    x, y = spec.pixel_centres_world()
+    heights = np.zeros(x.size, dtype=np.float64)
+    if scene.objects:
+        meshes = trimesh.util.concatenate(scene.world_meshes())
+        origins = np.stack([x.ravel(), y.ravel(), np.full(x.size, ceiling_m)], axis=1)
+        directions = np.tile([0.0, 0.0, -1.0], (x.size, 1))
+        locations, rays, _ = meshes.ray.intersects_location(origins, directions, multiple_hits=False)
+        heights[rays] = np.clip(locations[:, 2], 0.0, ceiling_m)
+    return heights.reshape(spec.shape).astype(np.float32)
