@@ -22,7 +22,7 @@ from datasets.scene import Scene, SceneConfig, compose_scene
 from datasets.trajectory import TrajectoryConfig, capture_poses, intrinsics, perturb_pose
 from evonerf.camera import Camera, Capture, Frame, OPENGL_FROM_OPENCV, write_capture
 
-__all__ = ["capture_scene", "write_views", "contact_sheet"]
+__all__ = ["capture_scene", "render_capture", "write_views", "contact_sheet"]
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +85,23 @@ def contact_sheet(views: list[View], path: Path, max_views: int = 6) -> None:
     plt.close(fig)
 
 
+def render_capture(
+    scene: Scene, look, trajectory: TrajectoryConfig, render: RenderConfig, rng: np.random.Generator,
+    progress: bool = True,
+) -> tuple[list[View], list[np.ndarray]]:
+    """Render `scene` along the trajectory from noisy poses; returns the views and the clean poses."""
+    K = intrinsics(trajectory)
+    clean = capture_poses(trajectory)
+    cameras = [Camera(K, perturb_pose(T, trajectory, rng), trajectory.width_px, trajectory.height_px) for T in clean]
+    render_seed = int(rng.integers(2**31))
+    renderer = SceneRenderer(scene, look, render)
+    views = [
+        renderer.render(camera, render_seed + i)
+        for i, camera in enumerate(tqdm(cameras, desc="render", unit="view", disable=not progress, leave=False))
+    ]
+    return views, clean
+
+
 def capture_scene(
     out: Path,
     seed: int,
@@ -100,15 +117,7 @@ def capture_scene(
     scene = compose_scene(scene_config, rng, meshes=meshes, n_objects=n_objects)
     scene.seed = seed
     look = sample_look(scene, render, rng)
-    K = intrinsics(trajectory)
-    clean = capture_poses(trajectory)
-    cameras = [Camera(K, perturb_pose(T, trajectory, rng), trajectory.width_px, trajectory.height_px) for T in clean]
-    render_seed = int(rng.integers(2**31))
-    renderer = SceneRenderer(scene, look, render)
-    views = [
-        renderer.render(camera, render_seed + i)
-        for i, camera in enumerate(tqdm(cameras, desc="render", unit="view", disable=not progress))
-    ]
+    views, clean = render_capture(scene, look, trajectory, render, rng, progress)
     out = Path(out)
     write_views(out, views, clean)
     scene.save(out, extra={"look": look.to_json()})
