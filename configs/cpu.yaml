@@ -5,3 +5,6 @@ trajectory:
   height_px: 90
 render:
   spp: 32
+radnet:                       # half the default widths so one 128×128 inference takes ≲ 50 ms on 2 cores
+  location_widths: [4, 8, 16, 32]
+  rotation_widths: [4, 8, 8, 16]

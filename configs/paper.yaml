@@ -3,3 +3,6 @@ trajectory:
   n_views: 52          # Evo-NeRF B
   width_px: 1280       # Evo-NeRF A.2
   height_px: 720       # Evo-NeRF A.2
+radnet:                       # our Zhu et al. 2022-sized widths (Evo-NeRF C.2 names no channel counts)
+  location_widths: [8, 16, 32, 64]
+  rotation_widths: [8, 16, 16, 32]

@@ -11,7 +11,9 @@ from dataclasses import dataclass, field
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
+from radnet.config import PredictConfig, RadNetConfig
 from radnet.heightmap import HeightmapConfig
+from train.config import TrainConfig
 
 __all__ = ["Config"]
 
@@ -28,3 +30,6 @@ class Config:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)
+    radnet: RadNetConfig = field(default_factory=RadNetConfig)
+    predict: PredictConfig = field(default_factory=PredictConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)

@@ -1,0 +1,57 @@
+"""The `train` config section: Rad-Net's training recipe (Evo-NeRF C.3) and its validation metrics.
+
+No Lightning or torch import here, so `evonerf.config` stays light.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["TrainConfig"]
+
+
+@dataclass
+class TrainConfig:
+    """How `evonerf train` fits Rad-Net on a dataset."""
+
+    epochs: int = 100
+    """passes over the training scenes — 100, Evo-NeRF C.3"""
+    location_batch_size: int = 32
+    """heightmaps per step for the location net — 32, Evo-NeRF C.3"""
+    rotation_batch_size: int = 64
+    """patches per step for the rotation net, drawn from the step's heightmaps — 64, Evo-NeRF C.3"""
+    lr: float = 1e-3
+    """Adam learning rate — 1e-3, Evo-NeRF C.3"""
+    weight_decay: float = 1e-5
+    """Adam weight decay — 1e-5, Evo-NeRF C.3"""
+    lr_decay: float = 0.994
+    """exponential learning-rate decay per epoch — 0.994, Evo-NeRF C.3"""
+    rotation_shift_px: int = 5
+    """random translation of rotation patches, ± pixels per axis — 5, Evo-NeRF C.3"""
+    location_shift_frac: float = 0.1
+    """random translation of location heightmaps, ± fraction of the side per axis — 10 %, Evo-NeRF C.3"""
+    location_shear_deg: float = 5.0
+    """random shear of location heightmaps, ± degrees — 5°, Evo-NeRF C.3"""
+    location_scale_min: float = 0.8
+    """smallest random scale of location heightmaps — 80 %, Evo-NeRF C.3"""
+    location_scale_max: float = 1.0
+    """largest random scale of location heightmaps — 100 %, Evo-NeRF C.3"""
+    rotation_loss_weight: float = 1.0
+    """weight of the rotation loss against the location loss — our choice"""
+    heightmap_key: str = "heightmap_nerf"
+    """scene array the nets read: heightmap_nerf (what the robot sees) or heightmap_gt — DESIGN.md dataset format"""
+    train_split: str = "train"
+    """index.jsonl split used for training"""
+    val_split: str = "val"
+    """index.jsonl split used for validation, checkpoint selection and pictures"""
+    match_radius_px: int = 2
+    """a predicted grasp takes the best ground-truth quality among labels this close and in its angle bin,
+    pixels — our choice (9 mm at 4.5 mm/px)"""
+    success_quality: float = 0.5
+    """ground-truth quality at or above which a grasp counts as a success in precision — our choice"""
+    precision_thresholds: tuple[float, ...] = (0.5, 0.7, 0.9)
+    """confidences at which validation reports precision of the top-1 grasp — our choice"""
+    n_pictures: int = 4
+    """validation scenes drawn with heatmap and grasps at the end of training"""
+    num_workers: int = 0
+    """data-loader worker processes (0 = in the main process; the cpu machine has 2 cores)"""

@@ -1,0 +1,151 @@
+"""Scenes as training samples: NaN fill, Evo-NeRF C.3 augmentation with labels, targets, batching.
+
+A sample is a dict: `heightmap` (1, H, W) float32 metres (NaN filled by `radnet.fill_heightmap`), `mask`
+(H, W) bool object pixels, `loc_target` (H, W), `rot_pixels` (M, 2) and `rot_targets` (M, bins) (see
+`train.targets`), and for validation `match` (H, W, bins). Augmentation draws from a generator seeded by
+(seed, epoch, scene index), so it is the same for any number of workers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from configs import InputError
+from radnet.config import PredictConfig
+from radnet.predict import fill_heightmap, object_mask
+from train import augment, targets
+from train.config import TrainConfig
+from train.dataset import SceneEntry, load_scene, read_index
+
+__all__ = ["SceneSamples", "collate", "RadNetDataModule"]
+
+
+class SceneSamples(Dataset):
+    """Samples of the scenes of one split.
+
+    Args:
+        root: dataset folder.
+        entries: its complete scenes of this split.
+        config: the training config (augmentation ranges, heightmap key, match radius).
+        bins: rotation bins of the net.
+        multiple_px: heightmap sides must be multiples of this.
+        augment: apply the C.3 location augmentation.
+        seed: seed of the augmentation.
+    """
+
+    def __init__(
+        self,
+        root: Path,
+        entries: list[SceneEntry],
+        config: TrainConfig,
+        bins: int,
+        multiple_px: int,
+        augment: bool,
+        seed: int,
+    ):
+        self.root, self.entries, self.config = Path(root), entries, config
+        self.bins, self.multiple_px, self.augment, self.seed = bins, multiple_px, augment, seed
+        self.predict = PredictConfig()
+        self.epoch = 0
+        self.shape: tuple[int, int] | None = None
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def scene(self, index: int):
+        """The raw `SceneData` of sample `index`."""
+        return load_scene(self.root, self.entries[index], self.config.heightmap_key)
+
+    def __getitem__(self, index: int) -> dict:
+        entry = self.entries[index]
+        scene = self.scene(index)
+        raw = scene.heightmap_m
+        shape = raw.shape
+        if self.shape is None:
+            self.shape = shape
+        if shape != self.shape or shape[0] % self.multiple_px or shape[1] % self.multiple_px:
+            raise InputError(
+                f"scene {entry.id} ({entry.file}): heightmap shape {shape}; all scenes must share one shape "
+                f"({self.shape}) with sides multiples of {self.multiple_px}"
+            )
+        heightmap = fill_heightmap(raw, self.predict.max_height_m)
+        mask = object_mask(raw, self.predict.object_min_height_m)
+        grasps, quality = scene.grasps, scene.quality
+        if self.augment:
+            c = self.config
+            rng = np.random.default_rng([self.seed, self.epoch, index])
+            M, t = augment.random_affine(
+                rng, shape[0], c.location_shift_frac, c.location_shear_deg, c.location_scale_min, c.location_scale_max
+            )
+            heightmap = augment.warp_heightmap(heightmap, M, t, order=1)
+            mask = augment.warp_heightmap(mask.astype(np.float32), M, t, order=0) > 0.5
+            grasps, inside = augment.warp_grasps(grasps, M, t, shape)
+            grasps, quality = grasps[inside], quality[inside]
+        rot_pixels, rot_targets = targets.rotation_targets(grasps, quality, shape, self.bins)
+        sample = {
+            "index": index,
+            "heightmap": torch.from_numpy(np.ascontiguousarray(heightmap, dtype=np.float32))[None],
+            "mask": torch.from_numpy(mask),
+            "loc_target": torch.from_numpy(targets.location_target(grasps, quality, shape)),
+            "rot_pixels": torch.from_numpy(rot_pixels),
+            "rot_targets": torch.from_numpy(rot_targets),
+        }
+        if not self.augment:
+            table = targets.match_map(grasps, quality, shape, self.bins, self.config.match_radius_px)
+            sample["match"] = torch.from_numpy(table)
+        return sample
+
+
+def collate(samples: list[dict]) -> dict:
+    """Stack images; concatenate labelled rotation pixels as rows (b, v, u) with their targets."""
+    batch = {k: torch.stack([s[k] for s in samples]) for k in ("heightmap", "mask", "loc_target")}
+    batch["index"] = torch.tensor([s["index"] for s in samples])
+    batch["rot_pixels"] = torch.cat(
+        [torch.cat([torch.full((len(s["rot_pixels"]), 1), b), s["rot_pixels"]], 1) for b, s in enumerate(samples)]
+    )
+    batch["rot_targets"] = torch.cat([s["rot_targets"] for s in samples])
+    if "match" in samples[0]:
+        batch["match"] = torch.stack([s["match"] for s in samples])
+    return batch
+
+
+class RadNetDataModule(L.LightningDataModule):
+    """Train and validation splits of one dataset folder.
+
+    Raises:
+        InputError: (at construction) the folder is not a dataset or a split has no complete scene.
+    """
+
+    def __init__(self, root: str | Path, config: TrainConfig, bins: int, multiple_px: int, seed: int):
+        super().__init__()
+        self.root, self.config, self.seed = Path(root), config, seed
+        self.train_set = SceneSamples(
+            self.root, read_index(self.root, config.train_split), config, bins, multiple_px, True, seed
+        )
+        self.val_set = SceneSamples(
+            self.root, read_index(self.root, config.val_split), config, bins, multiple_px, False, seed
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(
+            self.train_set,
+            batch_size=self.config.location_batch_size,
+            shuffle=True,
+            collate_fn=collate,
+            num_workers=self.config.num_workers,
+            generator=torch.Generator().manual_seed(self.seed),
+        )
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(
+            self.val_set,
+            batch_size=self.config.location_batch_size,
+            shuffle=False,
+            collate_fn=collate,
+            num_workers=self.config.num_workers,
+        )

@@ -1,0 +1,136 @@
+"""The training entry point behind `evonerf train`: Lightning fit, logs, checkpoints, metrics, pictures.
+
+`fit(config, data, out)` writes into `out`: `checkpoints/best.ckpt` (highest `val/top1_quality`) and
+`checkpoints/last.ckpt`, CSV logs (`logs/csv/`) and TensorBoard logs (`logs/tensorboard/`), `metrics.json`
+(the best checkpoint's validation metrics, throughput, wall time) and `val_<scene>.png` pictures.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+import configs
+import radnet
+from radnet.heightmap import HeightmapSpec
+from radnet.predict import predict, predict_maps
+from train.data import RadNetDataModule
+from train.module import RadNetModule
+from train.pictures import draw_grasps
+
+__all__ = ["fit", "Throughput"]
+
+log = logging.getLogger(__name__)
+
+
+class Throughput(Callback):
+    """Counts training heightmaps per second of training-step time (data loading included)."""
+
+    def __init__(self):
+        self.samples = 0
+        self.seconds = 0.0
+        self._start = 0.0
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        self._start = time.perf_counter()
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        self.seconds += time.perf_counter() - self._start
+        self.samples += len(batch["heightmap"])
+
+    @property
+    def samples_per_s(self) -> float:
+        return self.samples / self.seconds if self.seconds > 0 else 0.0
+
+
+def _plain(values: dict[str, Any]) -> dict[str, float | None]:
+    out = {}
+    for k, v in values.items():
+        v = float(v.item() if isinstance(v, torch.Tensor) else v)
+        out[k] = None if math.isnan(v) else v
+    return out
+
+
+def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: bool = True) -> dict[str, Any]:
+    """Train Rad-Net on dataset folder `data`, writing everything into run folder `out`.
+
+    Args:
+        config: the resolved root `evonerf.config.Config` (sections `radnet`, `train`, `predict`, `heightmap`).
+        data: a Rad-Net dataset folder (DESIGN.md).
+        out: the run folder.
+        preset: name of the preset that made `config`, recorded in `metrics.json`.
+        progress: show Lightning's progress bar.
+
+    Returns:
+        the contents written to `metrics.json`.
+
+    Raises:
+        InputError: the dataset is missing, malformed or has an empty split.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tc = config.train
+    module = RadNetModule(config.radnet, tc, seed=config.seed)
+    datamodule = RadNetDataModule(data, tc, module.net.bins, module.net.multiple_px, seed=config.seed)
+    checkpoints = ModelCheckpoint(
+        dirpath=out / "checkpoints", filename="best", monitor="val/top1_quality", mode="max", save_last=True
+    )
+    throughput = Throughput()
+    trainer = L.Trainer(
+        max_epochs=tc.epochs,
+        accelerator="gpu" if str(config.device).startswith("cuda") else "cpu",
+        devices=1,
+        logger=[CSVLogger(out / "logs", name="csv"), TensorBoardLogger(out / "logs", name="tensorboard")],
+        callbacks=[checkpoints, throughput],
+        enable_progress_bar=progress,
+        enable_model_summary=False,
+        log_every_n_steps=1,
+        num_sanity_val_steps=0,
+        deterministic=False,
+    )
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule)
+    wall_s = time.perf_counter() - start
+    best = Path(checkpoints.best_model_path) if checkpoints.best_model_path else out / "checkpoints" / "last.ckpt"
+    validated = trainer.validate(module, datamodule=datamodule, ckpt_path=str(best), verbose=False)
+    val = {k.removeprefix("val/"): v for k, v in _plain(validated[0]).items()}
+    result = {
+        "preset": preset,
+        "best_checkpoint": str(best.relative_to(out)),
+        "last_checkpoint": "checkpoints/last.ckpt",
+        "epochs": trainer.current_epoch,
+        "train_scenes": len(datamodule.train_set),
+        "val_scenes": len(datamodule.val_set),
+        "train_samples_per_s": throughput.samples_per_s,
+        "wall_s": wall_s,
+        "val": val,
+    }
+    result["pictures"] = _pictures(best, datamodule, config, out)
+    configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def _pictures(checkpoint: Path, datamodule: RadNetDataModule, config, out: Path) -> list[str]:
+    """Draw the first `n_pictures` validation scenes with the best checkpoint's heatmap and top-5 grasps."""
+    net = radnet.load(checkpoint).export()
+    names = []
+    for index in range(min(config.train.n_pictures, len(datamodule.val_set))):
+        entry = datamodule.val_set.entries[index]
+        scene = datamodule.val_set.scene(index)
+        metres_per_px = float(scene.meta.get("metres_per_px", config.heightmap.metres_per_px))
+        heatmap = predict_maps(net, scene.heightmap_m, config.predict)
+        grasps = predict(net, scene.heightmap_m, metres_per_px, k=5, config=config.predict)
+        spec = HeightmapSpec(scene.heightmap_m.shape[0], metres_per_px)
+        name = f"val_{entry.id}.png"
+        draw_grasps(out / name, scene.heightmap_m, heatmap, grasps, spec, title=f"scene {entry.id}")
+        names.append(name)
+    return names

@@ -1,0 +1,139 @@
+"""The LightningModule of Rad-Net: losses, optimiser and validation metrics.
+
+Loss = location BCE + `rotation_loss_weight` × rotation BCE, both with the ground-truth quality in [0, 1]
+as a soft target. Location BCE: over labelled pixels only (`train.targets.location_target` ≥ 0), the
+per-pixel target being the best quality among labels there; pixels with no label carry no loss (pixels
+with no object are masked at inference). Rotation BCE: `rotation_batch_size` labelled pixels drawn from
+the step's heightmaps, their patch centres shifted by up to `rotation_shift_px` (Evo-NeRF C.3), over the
+bins that have a label. Optimiser: Adam with weight decay, learning rate × `lr_decay` after every epoch
+(Evo-NeRF C.3). Validation: `val/loss` and the metrics of `train.metrics` under `val/`; checkpoints are
+chosen by `val/top1_quality`.
+"""
+
+from __future__ import annotations
+
+import lightning as L
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import configs
+from radnet.config import RadNetConfig
+from radnet.model import RadNet, checkpoint_payload, weights_state
+from radnet.predict import extract_patches
+from train import metrics
+from train.config import TrainConfig
+
+__all__ = ["RadNetModule"]
+
+
+class RadNetModule(L.LightningModule):
+    """Trains one `RadNet`.
+
+    Args:
+        net_config: the architecture.
+        train_config: the recipe.
+        seed: seeds the weight initialisation and the patch sampling (the global RNG is left as it was).
+    """
+
+    def __init__(self, net_config: RadNetConfig, train_config: TrainConfig, seed: int = 0):
+        super().__init__()
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.net = RadNet(net_config)
+        self.train_config = train_config
+        self.seed = seed
+        self.patch_generator = torch.Generator().manual_seed(seed)
+        self._val: list[dict[str, np.ndarray]] = []
+
+    def _location_loss(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = self.net.location(batch["heightmap"])[:, 0]
+        target = batch["loc_target"]
+        labelled = target >= 0
+        if not labelled.any():
+            return logits.sum() * 0.0, logits
+        return F.binary_cross_entropy_with_logits(logits[labelled], target[labelled]), logits
+
+    def _rotation_loss(self, batch: dict, n: int, shift_px: int) -> torch.Tensor:
+        pixels, target = batch["rot_pixels"], batch["rot_targets"]
+        if len(pixels) == 0:
+            return batch["heightmap"].sum() * 0.0
+        if n > 0:
+            pick = torch.randint(len(pixels), (n,), generator=self.patch_generator).to(pixels.device)
+            pixels, target = pixels[pick], target[pick]
+        centres = pixels.clone()
+        if shift_px > 0:
+            shift = torch.randint(-shift_px, shift_px + 1, (len(pixels), 2), generator=self.patch_generator)
+            H, W = batch["heightmap"].shape[-2:]
+            centres[:, 1] = (centres[:, 1] + shift[:, 0].to(pixels.device)).clamp(0, H - 1)
+            centres[:, 2] = (centres[:, 2] + shift[:, 1].to(pixels.device)).clamp(0, W - 1)
+        logits = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
+        labelled = target >= 0
+        return F.binary_cross_entropy_with_logits(logits[labelled], target[labelled])
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        c = self.train_config
+        loss_loc, _ = self._location_loss(batch)
+        loss_rot = self._rotation_loss(batch, c.rotation_batch_size, c.rotation_shift_px)
+        loss = loss_loc + c.rotation_loss_weight * loss_rot
+        B = len(batch["heightmap"])
+        self.log("train/loss", loss, prog_bar=True, batch_size=B)
+        self.log("train/loss_location", loss_loc, batch_size=B)
+        self.log("train/loss_rotation", loss_rot, batch_size=B)
+        return loss
+
+    def on_train_epoch_start(self) -> None:
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if datamodule is not None:
+            datamodule.train_set.epoch = self.current_epoch
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        loss_loc, logits = self._location_loss(batch)
+        loss_rot = self._rotation_loss(batch, 0, 0)
+        B = len(batch["heightmap"])
+        self.log("val/loss", loss_loc + self.train_config.rotation_loss_weight * loss_rot, batch_size=B)
+        centres, confidence, has_object = metrics.top1_pixels(logits, batch["mask"])
+        rot = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
+        best_bin = rot.argmax(dim=1)
+        b, v, u = centres.unbind(1)
+        match = batch["match"]
+        quality = match[b, v, u, best_bin] * has_object
+        self._val.append(
+            {
+                "quality": quality.cpu().numpy(),
+                "confidence": (confidence * has_object).cpu().numpy(),
+                "baseline": metrics.random_baseline(match, batch["mask"]).cpu().numpy(),
+                "location_quality": (match[b, v, u].amax(dim=-1) * has_object).cpu().numpy(),
+            }
+        )
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._val:
+            return
+        arrays = {k: np.concatenate([r[k] for r in self._val]) for k in self._val[0]}
+        self._val = []
+        c = self.train_config
+        values = metrics.summarize(
+            arrays["quality"],
+            arrays["confidence"],
+            arrays["baseline"],
+            arrays["location_quality"],
+            c.precision_thresholds,
+            c.success_quality,
+        )
+        for name, value in values.items():
+            self.log(f"val/{name}", value, prog_bar=name == "top1_quality")
+
+    def configure_optimizers(self):
+        c = self.train_config
+        optimiser = torch.optim.Adam(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
+        schedule = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=c.lr_decay)
+        return {"optimizer": optimiser, "lr_scheduler": {"scheduler": schedule, "interval": "epoch"}}
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["radnet"] = checkpoint_payload(self.net.config)
+        checkpoint["train_config"] = configs.to_dict(self.train_config)
+        checkpoint["state_dict"] = weights_state(self.net, prefix="net.")
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self.net.train()  # cached e2cnn filters are not stored; drop them so the keys match
