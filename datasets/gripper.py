@@ -1,0 +1,189 @@
+"""A parallel-jaw gripper as three boxes (palm and two fingers): its mesh and its collisions.
+
+The grasp frame has x along the closing axis, z along the approach (the gripper moves along +z to
+reach the object) and y = z × x; its origin is the grasp centre, midway between the finger pads.
+The fingers' inner faces sit at x = ±width/2; their pads are centred on z = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+import trimesh
+
+from configs import InputError
+
+__all__ = ["GripperConfig", "Gripper"]
+
+
+@dataclass
+class GripperConfig:
+    """Dimensions of the parallel-jaw gripper (YuMi-like by default)."""
+
+    max_width_m: float = 0.05
+    """largest jaw opening (stroke), metres — 50 mm, the ABB YuMi smart gripper's 0-50 mm stroke"""
+    min_width_m: float = 0.0
+    """smallest jaw opening, metres — 0, the YuMi fingers close fully"""
+    finger_length_m: float = 0.04
+    """finger length from palm to tip, metres — 40 mm, our estimate of the YuMi standard fingers"""
+    finger_width_m: float = 0.02
+    """finger size across the closing plane (grasp y), metres — 20 mm, our estimate of the YuMi fingers"""
+    finger_thickness_m: float = 0.008
+    """finger size along the closing axis, metres — 8 mm, our estimate of the YuMi fingers"""
+    pad_length_m: float = 0.02
+    """contact pad length along the approach, metres; the grasp centre is the pad centre — 20 mm, our choice"""
+    palm_width_m: float = 0.08
+    """palm size along the closing axis, metres — 80 mm, our estimate of the YuMi smart gripper body"""
+    palm_thickness_m: float = 0.035
+    """palm size across the closing plane (grasp y), metres — 35 mm, our estimate of the YuMi gripper body"""
+    palm_height_m: float = 0.05
+    """palm size along the approach, metres — 50 mm, our estimate of the YuMi gripper body"""
+    pad_points: int = 3
+    """contact probes per pad side: a pad_points × pad_points grid over the finger pad — 3, our choice"""
+    pad_compliance_m: float = 0.002
+    """pad points this close to the first touch also touch: the rubber pad's give, metres — 2 mm, our choice"""
+    open_margin_m: float = 0.01
+    """jaws open this far beyond each contact before closing, metres — 10 mm, our choice (> 3σ of pose noise)"""
+    approach_distance_m: float = 0.1
+    """length of the straight approach path checked for collisions behind the grasp pose, metres — our choice"""
+
+
+class Gripper:
+    """The gripper geometry of a `GripperConfig`: boxes, mesh and collision checks at grasp poses."""
+
+    def __init__(self, config: GripperConfig | None = None):
+        self.config = config or GripperConfig()
+        c = self.config
+        sizes = {
+            name: getattr(c, name)
+            for name in (
+                "finger_length_m",
+                "finger_width_m",
+                "finger_thickness_m",
+                "pad_length_m",
+                "palm_width_m",
+                "palm_thickness_m",
+                "palm_height_m",
+            )
+        }
+        bad = [name for name, value in sizes.items() if not value > 0]
+        if bad:
+            raise InputError(f"grasps.gripper.{bad[0]} must be positive, got {sizes[bad[0]]}")
+        if not 0 <= c.min_width_m < c.max_width_m:
+            raise InputError(
+                f"grasps.gripper: need 0 <= min_width_m < max_width_m, got {c.min_width_m}, {c.max_width_m}"
+            )
+        if c.palm_width_m < c.max_width_m + 2 * c.finger_thickness_m:
+            raise InputError(
+                f"grasps.gripper.palm_width_m = {c.palm_width_m} is narrower than the open fingers "
+                f"({c.max_width_m + 2 * c.finger_thickness_m} m)"
+            )
+        if c.open_margin_m < 0 or c.approach_distance_m < 0 or c.pad_compliance_m < 0:
+            raise InputError("grasps.gripper.open_margin_m, pad_compliance_m and approach_distance_m must be >= 0")
+        if c.pad_points < 1:
+            raise InputError(f"grasps.gripper.pad_points must be >= 1, got {c.pad_points}")
+
+    def pad_offsets(self) -> np.ndarray:
+        """(P, 2) grasp-frame (y, z) of the contact probes on each finger pad, P = pad_points²."""
+        c = self.config
+        n = c.pad_points
+        ys = np.linspace(-c.finger_width_m / 2, c.finger_width_m / 2, n) if n > 1 else np.zeros(1)
+        zs = np.linspace(-c.pad_length_m / 2, c.pad_length_m / 2, n) if n > 1 else np.zeros(1)
+        return np.stack(np.meshgrid(ys, zs, indexing="ij"), axis=-1).reshape(-1, 2)
+
+    def opening(self, width_m: np.ndarray | float) -> np.ndarray:
+        """Jaw opening before closing on contacts `width_m` apart: width + 2 margins, at most the stroke."""
+        c = self.config
+        return np.minimum(np.asarray(width_m, dtype=np.float64) + 2 * c.open_margin_m, c.max_width_m)
+
+    def boxes(self, width_m: np.ndarray | float, approach_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Palm and finger boxes in the grasp frame for jaw openings `width_m`.
+
+        Args:
+            width_m: (N,) or scalar distance between the fingers' inner faces, metres.
+            approach_m: extend every box this far back along −z: the volume swept on a straight approach.
+
+        Returns:
+            extents: (3, 3) box sizes (palm, finger −x, finger +x), metres.
+            centres: (N, 3, 3) box centres in the grasp frame (or (3, 3) for a scalar width).
+        """
+        c = self.config
+        width = np.asarray(width_m, dtype=np.float64)
+        tip_z = c.pad_length_m / 2
+        palm_top = tip_z - c.finger_length_m
+        extents = np.array(
+            [
+                [c.palm_width_m, c.palm_thickness_m, c.palm_height_m + approach_m],
+                [c.finger_thickness_m, c.finger_width_m, c.finger_length_m + approach_m],
+                [c.finger_thickness_m, c.finger_width_m, c.finger_length_m + approach_m],
+            ]
+        )
+        centres = np.zeros(width.shape + (3, 3))
+        centres[..., 0, 2] = palm_top - (c.palm_height_m + approach_m) / 2
+        finger_z = tip_z - (c.finger_length_m + approach_m) / 2
+        centres[..., 1, 0] = -(width / 2 + c.finger_thickness_m / 2)
+        centres[..., 2, 0] = width / 2 + c.finger_thickness_m / 2
+        centres[..., 1:, 2] = finger_z
+        return extents, centres
+
+    def corners(self, T_world_grasp: np.ndarray, width_m: np.ndarray, approach_m: float = 0.0) -> np.ndarray:
+        """World corners of the boxes: (N, 3, 8, 3) for poses (N, 4, 4) and openings (N,)."""
+        extents, centres = self.boxes(width_m, approach_m)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        local = centres[:, :, None, :] + signs[None, None] * extents[None, :, None, :] / 2
+        R, t = T_world_grasp[:, None, :3, :3], T_world_grasp[:, None, :3, 3]
+        return np.einsum("nbij,nbkj->nbki", R, local) + t[:, :, None, :]
+
+    def mesh(self, T_world_grasp: np.ndarray, width_m: float, approach_m: float = 0.0) -> trimesh.Trimesh:
+        """The gripper's collision mesh at pose `T_world_grasp` (4, 4) with jaws `width_m` apart."""
+        extents, centres = self.boxes(float(width_m), approach_m)
+        parts = []
+        for size, centre in zip(extents, centres, strict=True):
+            T_grasp_box = np.eye(4)
+            T_grasp_box[:3, 3] = centre
+            parts.append(trimesh.creation.box(extents=size, transform=np.asarray(T_world_grasp) @ T_grasp_box))
+        return trimesh.util.concatenate(parts)
+
+    def below_table(self, T_world_grasp: np.ndarray, width_m: np.ndarray, approach_m: float = 0.0) -> np.ndarray:
+        """(N,) bool: some box reaches below the table top z = 0 (exact for boxes against a half-space)."""
+        return self.corners(T_world_grasp, width_m, approach_m)[..., 2].min(axis=(1, 2)) < 0.0
+
+    def collides(
+        self,
+        T_world_grasp: np.ndarray,
+        width_m: np.ndarray,
+        obstacles: list[fcl.CollisionObject],
+        obstacle_bounds: list[np.ndarray],
+        approach_m: float = 0.0,
+    ) -> np.ndarray:
+        """(N,) bool: the gripper boxes at each pose touch any obstacle (python-fcl, AABB-prefiltered).
+
+        Args:
+            T_world_grasp: (N, 4, 4) grasp poses.
+            width_m: (N,) jaw openings.
+            obstacles: fcl collision objects in the world frame.
+            obstacle_bounds: their (2, 3) world AABBs (min, max), same order.
+            approach_m: check the volume swept along this much straight approach, not just the pose.
+        """
+        T_world_grasp = np.asarray(T_world_grasp, dtype=np.float64).reshape(-1, 4, 4)
+        width = np.broadcast_to(np.asarray(width_m, dtype=np.float64), (len(T_world_grasp),))
+        hit = np.zeros(len(T_world_grasp), dtype=bool)
+        if not obstacles or not len(T_world_grasp):
+            return hit
+        extents, centres = self.boxes(width, approach_m)
+        corners = self.corners(T_world_grasp, width, approach_m)
+        box_lo, box_hi = corners.min(axis=2), corners.max(axis=2)  # (N, 3, 3)
+        shapes = [fcl.CollisionObject(fcl.Box(*size)) for size in extents]
+        request = fcl.CollisionRequest()
+        for obstacle, bounds in zip(obstacles, obstacle_bounds, strict=True):
+            near = np.all((box_lo <= bounds[1]) & (box_hi >= bounds[0]), axis=2)  # (N, 3)
+            for n, b in zip(*np.nonzero(near & ~hit[:, None]), strict=True):
+                if hit[n]:
+                    continue
+                R = T_world_grasp[n, :3, :3]
+                shapes[b].setTransform(fcl.Transform(R, R @ centres[n, b] + T_world_grasp[n, :3, 3]))
+                if fcl.collide(shapes[b], obstacle, request, fcl.CollisionResult()) > 0:
+                    hit[n] = True
+        return hit

@@ -1,0 +1,228 @@
+"""Grasp quality: wrench resistance of a parallel-jaw grasp against gravity, and its robust average.
+
+Dex-Net's definition: the jaws close onto the mesh; each contact contributes the edges of its
+linearised friction cone (and, for soft fingers, torsion about its normal); the grasp resists if a
+non-negative combination within the finger force limit cancels the object's weight. The robust
+version averages that over grasp poses perturbed by Gaussian translation and rotation noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import trimesh
+from scipy.optimize import nnls
+
+from configs import InputError
+from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, check_mesh, close_jaws, rotate_about
+from datasets.gripper import Gripper
+
+__all__ = [
+    "object_mass",
+    "wrench_basis",
+    "resists",
+    "wrench_resistance",
+    "wrench_resistance_batch",
+    "robust_wrench_resistance",
+    "robust_wrench_resistance_batch",
+    "perturb",
+]
+
+
+def object_mass(mesh: trimesh.Trimesh, config: GraspConfig) -> float:
+    """Mass of `mesh` (volume × density), kg; a clear error if it is not positive."""
+    check_mesh(mesh)
+    mass = float(mesh.volume) * config.density_kg_m3
+    if not (math.isfinite(mass) and mass > 0):
+        raise InputError(
+            f"object mass must be positive, got {mass:.3g} kg (grasps.density_kg_m3 = "
+            f"{config.density_kg_m3}, volume {mesh.volume:.3g} m³)"
+        )
+    return mass
+
+
+def _check_config(config: GraspConfig) -> None:
+    if config.friction_coefficient < 0:
+        raise InputError(f"grasps.friction_coefficient must be >= 0, got {config.friction_coefficient}")
+    if config.n_cone_edges < 3:
+        raise InputError(f"grasps.n_cone_edges must be >= 3, got {config.n_cone_edges}")
+    if not config.finger_force_limit_n > 0:
+        raise InputError(f"grasps.finger_force_limit_n must be positive, got {config.finger_force_limit_n}")
+    if config.n_robust_samples < 1:
+        raise InputError(f"grasps.n_robust_samples must be >= 1, got {config.n_robust_samples}")
+
+
+def wrench_basis(
+    points: np.ndarray, normals: np.ndarray, touching: np.ndarray, com: np.ndarray, config: GraspConfig
+) -> np.ndarray:
+    """Contact wrench generators, one column per cone edge (and torsion sense), unit normal force each.
+
+    Args:
+        points: (N, 2, P, 3) contact points of the two jaws' P pad probes.
+        normals: (N, 2, P, 3) outward surface normals there (contact forces push along −normal).
+        touching: (N, 2, P) which probes touch; the others get zero columns.
+        com: (3,) centre of mass; torques are about it.
+        config: friction coefficient, cone edges, soft-finger torsion.
+
+    Returns:
+        (N, 2, 6, P·E) generators per jaw: force (3) and torque (3) rows, E = edges (+ 2 if soft).
+    """
+    mu = config.friction_coefficient
+    n, _, p, _ = points.shape
+    inward = -np.where(touching[..., None], normals, np.array([0.0, 0.0, 1.0]))
+    helper = np.zeros_like(inward)
+    np.put_along_axis(helper, np.argmin(np.abs(inward), axis=-1)[..., None], 1.0, axis=-1)
+    t1 = np.cross(inward, helper)
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    t2 = np.cross(inward, t1)
+    phi = 2 * math.pi * np.arange(config.n_cone_edges) / config.n_cone_edges
+    tangents = np.cos(phi)[:, None] * t1[..., None, :] + np.sin(phi)[:, None] * t2[..., None, :]
+    forces = inward[..., None, :] + mu * tangents  # (N, 2, P, K, 3)
+    if config.soft_fingers:
+        forces = np.concatenate([forces, inward[..., None, :], inward[..., None, :]], axis=-2)
+    torques = np.cross(np.nan_to_num(points - com)[..., None, :], forces)
+    if config.soft_fingers:
+        gamma = 2.0 / 3.0 * mu * config.soft_contact_radius_m
+        torques[..., -2, :] += gamma * inward
+        torques[..., -1, :] -= gamma * inward
+    wrenches = np.concatenate([forces, torques], axis=-1) * touching[..., None, None]  # (N, 2, P, E, 6)
+    return wrenches.reshape(n, 2, -1, 6).swapaxes(-1, -2)
+
+
+def resists(
+    basis: np.ndarray, target: np.ndarray, force_limit: float, length_m: float, tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Whether non-negative generator weights within the per-finger force limit reach each target wrench.
+
+    Solves the NNLS feasibility problem [G 0; B I] [α; s] = [w; F; F], α, s ≥ 0, where B sums each
+    jaw's weights (its normal force) and s are slacks: zero residual exactly when the wrench is
+    reachable within the limit. Torque rows are divided by `length_m` so both kinds share units.
+    Zero columns (probes that do not touch) are dropped before solving.
+
+    Args:
+        basis: (N, 2, 6, C) generators per jaw from `wrench_basis`.
+        target: (N, 6) or (6,) wrench the contacts must exert (force N, torque N·m).
+        force_limit: F, largest normal force per finger, N.
+        length_m: characteristic length of the object for torque scaling, metres.
+        tolerance: residual, in newtons, below which the wrench counts as reached.
+
+    Returns:
+        resisted: (N,) bool, residual: (N,) float64 newtons.
+    """
+    n, _, _, c = basis.shape
+    target = np.broadcast_to(np.asarray(target, dtype=np.float64), (n, 6))
+    A = np.zeros((n, 8, 2 * c + 2))
+    A[:, :6, :c] = basis[:, 0]
+    A[:, :6, c : 2 * c] = basis[:, 1]
+    A[:, 3:6, : 2 * c] /= length_m
+    A[:, 6, :c] = 1.0
+    A[:, 7, c : 2 * c] = 1.0
+    A[:, 6, 2 * c] = 1.0
+    A[:, 7, 2 * c + 1] = 1.0
+    used = np.abs(A[:, :6]).sum(axis=1) > 0
+    used[:, 2 * c :] = True
+    A[:, 6:, : 2 * c] *= used[:, None, : 2 * c]
+    b = np.zeros((n, 8))
+    b[:, :3] = target[:, :3]
+    b[:, 3:6] = target[:, 3:] / length_m
+    b[:, 6:] = force_limit
+    residual = np.array([nnls(A[i][:, used[i]], b[i])[1] for i in range(n)], dtype=np.float64)
+    return residual <= tolerance, residual
+
+
+def _targets(mesh: trimesh.Trimesh, config: GraspConfig, gravity_obj: np.ndarray | None):
+    """Wrench the contacts must exert (6,), torque-scaling length, and the tolerance in newtons."""
+    mass = object_mass(mesh, config)
+    g = np.array([0.0, 0.0, -1.0]) if gravity_obj is None else np.asarray(gravity_obj, dtype=np.float64)
+    if g.shape != (3,) or not np.isfinite(g).all() or np.linalg.norm(g) == 0:
+        raise InputError(f"gravity direction must be a non-zero 3-vector, got {gravity_obj!r}")
+    weight = mass * config.gravity_m_s2
+    target = np.concatenate([-weight * g / np.linalg.norm(g), np.zeros(3)])
+    com = np.asarray(mesh.center_mass, dtype=np.float64)
+    length = float(np.linalg.norm(mesh.vertices - com, axis=1).max())
+    return target, com, length, config.wrench_tolerance * weight
+
+
+def wrench_resistance_batch(
+    mesh: trimesh.Trimesh,
+    grasps: GraspBatch,
+    config: GraspConfig,
+    gravity_obj: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N,) bool: whether each grasp of `grasps` (object frame) resists the object's weight.
+
+    The jaws open to the nominal width plus margins (`Gripper.opening`) and close onto the mesh;
+    a grasp whose jaws start inside the material, miss it or close below the stroke does not resist.
+    """
+    _check_config(config)
+    target, com, length, tol = _targets(mesh, config, gravity_obj)
+    openings = Gripper(config.gripper).opening(grasps.widths)
+    contacts = close_jaws(mesh, grasps.centers, grasps.axes, grasps.approaches, openings, config.gripper)
+    ok = contacts.valid & (contacts.widths >= config.gripper.min_width_m - 1e-9)
+    out = np.zeros(len(grasps), dtype=bool)
+    if ok.any():
+        basis = wrench_basis(contacts.points[ok], contacts.normals[ok], contacts.touching[ok], com, config)
+        out[ok] = resists(basis, target, config.finger_force_limit_n, length, tol)[0]
+    return out
+
+
+def _check_grasp(grasp: ParallelJawGrasp) -> ParallelJawGrasp:
+    if not isinstance(grasp, ParallelJawGrasp):
+        raise InputError(f"grasp must be a ParallelJawGrasp, got {type(grasp).__name__}")
+    return grasp
+
+
+def wrench_resistance(
+    mesh: trimesh.Trimesh, grasp: ParallelJawGrasp, config: GraspConfig, gravity_obj: np.ndarray | None = None
+) -> bool:
+    """Whether `grasp` (object frame) on `mesh` resists the object's weight along `gravity_obj` (default −z)."""
+    g = _check_grasp(grasp)
+    return bool(wrench_resistance_batch(mesh, GraspBatch.from_grasps([g]), config, gravity_obj)[0])
+
+
+def perturb(grasps: GraspBatch, rng: np.random.Generator, config: GraspConfig, n_samples: int) -> GraspBatch:
+    """`n_samples` noisy copies of each grasp, grasp-major: (N · S) grasps, nominal widths kept.
+
+    Translation noise N(0, σ_t) per axis; rotation of axis and approach by a rotation vector with
+    N(0, σ_r) components.
+    """
+    n = len(grasps)
+    dt = rng.normal(0.0, config.sigma_translation_m, (n * n_samples, 3))
+    rotvec = rng.normal(0.0, config.sigma_rotation_rad, (n * n_samples, 3))
+    angle = np.linalg.norm(rotvec, axis=1)
+    k = np.where(angle[:, None] > 0, rotvec / np.maximum(angle, 1e-300)[:, None], np.array([1.0, 0.0, 0.0]))
+    axes = rotate_about(np.repeat(grasps.axes, n_samples, axis=0), k, angle)
+    approaches = rotate_about(np.repeat(grasps.approaches, n_samples, axis=0), k, angle)
+    return GraspBatch(
+        np.repeat(grasps.centers, n_samples, axis=0) + dt, axes, approaches, np.repeat(grasps.widths, n_samples)
+    )
+
+
+def robust_wrench_resistance_batch(
+    mesh: trimesh.Trimesh,
+    grasps: GraspBatch,
+    rng: np.random.Generator,
+    config: GraspConfig,
+    gravity_obj: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N,) float64 success probabilities: wrench resistance averaged over `n_robust_samples` perturbations."""
+    _check_config(config)
+    if len(grasps) == 0:
+        return np.zeros(0)
+    s = config.n_robust_samples
+    ok = wrench_resistance_batch(mesh, perturb(grasps, rng, config, s), config, gravity_obj)
+    return ok.reshape(len(grasps), s).mean(axis=1)
+
+
+def robust_wrench_resistance(
+    mesh: trimesh.Trimesh,
+    grasp: ParallelJawGrasp,
+    rng: np.random.Generator,
+    config: GraspConfig,
+    gravity_obj: np.ndarray | None = None,
+) -> float:
+    """Success probability in [0, 1] of `grasp` on `mesh`: Evo-NeRF B's robust wrench resistance."""
+    return float(
+        robust_wrench_resistance_batch(mesh, GraspBatch.from_grasps([_check_grasp(grasp)]), rng, config, gravity_obj)[0]
+    )
