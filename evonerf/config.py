@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
@@ -30,6 +31,7 @@ class Config:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)
+    grasps: GraspConfig = field(default_factory=GraspConfig)
     radnet: RadNetConfig = field(default_factory=RadNetConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)
     train: TrainConfig = field(default_factory=TrainConfig)

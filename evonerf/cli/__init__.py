@@ -21,6 +21,7 @@ COMMANDS = (
     "evonerf.cli.scene",
     "evonerf.cli.train",
     "evonerf.cli.predict",
+    "evonerf.cli.grasps",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 
