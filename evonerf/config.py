@@ -12,6 +12,7 @@ from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
+from evonerf.sim.config import SimConfig
 from radnet.config import PredictConfig, RadNetConfig
 from radnet.heightmap import HeightmapConfig
 from train.config import TrainConfig
@@ -35,3 +36,4 @@ class Config:
     radnet: RadNetConfig = field(default_factory=RadNetConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    sim: SimConfig = field(default_factory=SimConfig)

@@ -1,0 +1,103 @@
+"""Settings of the pybullet simulator: physics, object mass and decomposition, gripper, grasp motion.
+
+Importable without pybullet, so the root config can list the section cheaply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["SimConfig", "SimGripperConfig"]
+
+
+@dataclass
+class SimGripperConfig:
+    """The simulated parallel-jaw gripper: geometry of the labelling gripper, plus its dynamics.
+
+    The geometric fields carry the names and defaults of `datasets.gripper.GripperConfig` (the
+    labelling gripper, `grasps.gripper`) so the two describe the same YuMi-like hand.
+    """
+
+    max_width_m: float = 0.05
+    """largest jaw opening (stroke), metres — 50 mm, the ABB YuMi smart gripper's 0-50 mm stroke"""
+    finger_length_m: float = 0.04
+    """finger length from palm to tip, metres — 40 mm, as grasps.gripper (our estimate of the YuMi fingers)"""
+    finger_width_m: float = 0.02
+    """finger size across the closing plane (grasp y), metres — 20 mm, as grasps.gripper"""
+    finger_thickness_m: float = 0.008
+    """finger size along the closing axis, metres — 8 mm, as grasps.gripper"""
+    pad_length_m: float = 0.02
+    """contact pad length along the approach; the grasp centre is the pad centre, metres — 20 mm, as grasps.gripper"""
+    palm_width_m: float = 0.08
+    """palm size along the closing axis, metres — 80 mm, as grasps.gripper"""
+    palm_thickness_m: float = 0.035
+    """palm size across the closing plane (grasp y), metres — 35 mm, as grasps.gripper"""
+    palm_height_m: float = 0.05
+    """palm size along the approach, metres — 50 mm, as grasps.gripper"""
+    open_margin_m: float = 0.01
+    """jaws open this far beyond each side of the grasp width before closing, metres — 10 mm, as grasps.gripper"""
+    palm_mass_kg: float = 0.25
+    """mass of the palm, kg — 0.25 kg, our estimate of the YuMi smart gripper body"""
+    finger_mass_kg: float = 0.02
+    """mass of each finger, kg — 20 g, our estimate"""
+    finger_force_n: float = 20.0
+    """force limit of each finger's position controller, newtons — 20 N, the YuMi smart gripper's grip force"""
+    finger_speed_m_s: float = 0.025
+    """largest finger speed, m/s — 25 mm/s, the YuMi smart gripper's maximum speed"""
+    finger_friction: float = 1.0
+    """lateral friction of the finger pads; bullet multiplies the two bodies' values — 1.0, so finger-object μ is
+    the object's"""
+    hand_force_n: float = 300.0
+    """largest force of the constraint that moves the hand kinematically, newtons — 300 N, VGN's btsim"""
+
+
+@dataclass
+class SimConfig:
+    """The pybullet simulator used for grasp execution and decluttering."""
+
+    timestep_s: float = 1.0 / 240.0
+    """physics step, seconds — 1/240 s, pybullet's default and VGN's"""
+    solver_iterations: int = 50
+    """constraint solver iterations per step — 50, pybullet's default"""
+    gravity_m_s2: float = 9.81
+    """gravitational acceleration, m/s² — standard gravity"""
+    density_kg_m3: float = 2500.0
+    """object density for mass and inertia (volume × density), kg/m³ — 2500, soda-lime glass"""
+    object_friction: float = 0.5
+    """lateral friction of objects (glass) — 0.5, the μ of the grasp labels (Dex-Net 2.0)"""
+    table_friction: float = 1.0
+    """lateral friction of the table; object-table μ is this × object_friction — 1.0, our choice"""
+    vhacd_resolution: int = 10000
+    """voxels of V-HACD's voxelisation — 10 000, V-HACD's smallest (default 100 000 gave the same 12 parts on a
+    tumbler; 1 000 000 gave 17 parts but took 19 s instead of 1.5 s)"""
+    vhacd_concavity: float = 0.0025
+    """largest concavity V-HACD leaves in a part, metres — 0.0025, V-HACD's default"""
+    vhacd_max_vertices: int = 64
+    """most vertices of one convex part — 64, V-HACD's default"""
+    shrinkwrap_spacing_m: float = 0.002
+    """V-HACD parts are re-hulled onto mesh surface points this far apart (0 = off), metres — 2 mm, our choice:
+    removes V-HACD's voxel bloat (a tumbler's hull 0.7 mm below its base and 2 mm outside its wall) for +0.7 s"""
+    collision_margin_m: float = 1e-4
+    """bullet collision margin of object shapes, metres — 0.1 mm, our choice (bullet's default ~1 mm floats objects
+    1 mm above the table)"""
+    cache_dir: str = ""
+    """folder of cached convex decompositions; empty = $XDG_CACHE_HOME/evonerf/vhacd (~/.cache/evonerf/vhacd)"""
+    settle_s: float = 0.5
+    """simulated time objects settle after loading and after each grasp, seconds — our choice"""
+    pregrasp_distance_m: float = 0.1
+    """the pre-grasp pose is this far back along the approach, metres — 0.1 m, the approach the labels check"""
+    approach_speed_m_s: float = 0.1
+    """speed of the hand on the approach and the lift, m/s — 0.1 m/s, VGN's btsim"""
+    waypoint_step_m: float = 0.002
+    """distance between the waypoints of a straight hand motion, metres — 2 mm, VGN's btsim"""
+    contact_force_n: float = 5.0
+    """total normal force on the hand during the approach that counts as a collision, newtons — 5 N, VGN's btsim"""
+    close_s: float = 1.0
+    """simulated time given to the fingers to close, seconds — 1 s, covers the 50 mm stroke at 25 mm/s × 2"""
+    lift_height_m: float = 0.1
+    """the hand lifts this far along world +z after closing, metres — 10 cm (issue 8)"""
+    hold_s: float = 0.25
+    """simulated time the lifted object is held before the success check, seconds — our choice"""
+    success_lift_fraction: float = 0.5
+    """an object counts as lifted when it rose at least this fraction of lift_height_m — our choice"""
+    gripper: SimGripperConfig = field(default_factory=SimGripperConfig)

@@ -1,0 +1,169 @@
+"""A floating parallel-jaw gripper in pybullet: a generated URDF, moved by a fixed constraint.
+
+The hand's base frame is the grasp frame of `datasets.gripper` (x along the closing axis, z along
+the approach, origin midway between the finger pads); the fingers are prismatic joints along ∓x,
+each position-controlled with a force limit. The hand follows targets through a JOINT_FIXED
+constraint with a force limit (VGN's btsim), so it pushes objects but yields to hard obstacles.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from configs import ConfigError, atomic_write
+from evonerf.sim.body import matrix_to_pose, pose_to_matrix
+from evonerf.sim.config import SimGripperConfig
+
+__all__ = ["gripper_urdf", "write_gripper_urdf", "Gripper"]
+
+_FINGERS = (0, 1)
+"""joint (= link) indices of the −x and +x fingers"""
+
+
+def _box_inertia(mass: float, size: np.ndarray) -> str:
+    a, b, c = np.square(size)
+    ixx, iyy, izz = mass / 12 * (b + c), mass / 12 * (a + c), mass / 12 * (a + b)
+    return f'<inertia ixx="{ixx:.9g}" iyy="{iyy:.9g}" izz="{izz:.9g}" ixy="0" ixz="0" iyz="0"/>'
+
+
+def _link(name: str, mass: float, size: np.ndarray, centre: np.ndarray) -> str:
+    box = (
+        f'<origin xyz="{centre[0]:.9g} {centre[1]:.9g} {centre[2]:.9g}"/><geometry><box size="{size[0]:.9g} '
+        f'{size[1]:.9g} {size[2]:.9g}"/></geometry>'
+    )
+    return (
+        f'<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="{mass:.9g}"/>{_box_inertia(mass, size)}'
+        f"</inertial><visual>{box}</visual><collision>{box}</collision></link>"
+    )
+
+
+def gripper_urdf(config: SimGripperConfig) -> str:
+    """URDF text of the hand: a palm box and two finger boxes on prismatic joints (opening/2 each)."""
+    c = config
+    sizes = {
+        k: getattr(c, k)
+        for k in (
+            "max_width_m",
+            "finger_length_m",
+            "finger_width_m",
+            "finger_thickness_m",
+            "pad_length_m",
+            "palm_width_m",
+            "palm_thickness_m",
+            "palm_height_m",
+            "palm_mass_kg",
+            "finger_mass_kg",
+            "finger_force_n",
+            "finger_speed_m_s",
+        )
+    }
+    bad = [k for k, v in sizes.items() if not v > 0]
+    if bad:
+        raise ConfigError(f"sim.gripper.{bad[0]} must be positive, got {sizes[bad[0]]}")
+    tip_z = c.pad_length_m / 2
+    palm_top = tip_z - c.finger_length_m
+    palm = _link(
+        "palm",
+        c.palm_mass_kg,
+        np.array([c.palm_width_m, c.palm_thickness_m, c.palm_height_m]),
+        np.array([0.0, 0.0, palm_top - c.palm_height_m / 2]),
+    )
+    finger_size = np.array([c.finger_thickness_m, c.finger_width_m, c.finger_length_m])
+    parts = [palm]
+    for name, sign in (("finger_neg", -1.0), ("finger_pos", 1.0)):
+        centre = np.array([sign * c.finger_thickness_m / 2, 0.0, tip_z - c.finger_length_m / 2])
+        parts.append(_link(name, c.finger_mass_kg, finger_size, centre))
+        parts.append(
+            f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
+            f'<origin xyz="0 0 0"/><axis xyz="{sign:g} 0 0"/><limit lower="0" upper="{c.max_width_m / 2:.9g}" '
+            f'effort="{c.finger_force_n:.9g}" velocity="{c.finger_speed_m_s:.9g}"/></joint>'
+        )
+    return '<?xml version="1.0"?>\n<robot name="parallel_jaw">' + "".join(parts) + "</robot>\n"
+
+
+def write_gripper_urdf(config: SimGripperConfig, folder: Path) -> Path:
+    """Write the hand's URDF into `folder` (named by its content's hash) and return its path."""
+    text = gripper_urdf(config)
+    path = Path(folder) / f"gripper_{hashlib.sha256(text.encode()).hexdigest()[:16]}.urdf"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, text)
+    return path
+
+
+class Gripper:
+    """The hand in one pybullet client: teleport, track a target pose, command the jaw opening."""
+
+    def __init__(self, client, config: SimGripperConfig, urdf_path: Path, T_world_park: np.ndarray):
+        self.client = client
+        self.config = config
+        position, quaternion = matrix_to_pose(T_world_park)
+        self.uid = client.loadURDF(str(urdf_path), position, quaternion, useFixedBase=False)
+        for link in (-1, *_FINGERS):
+            client.changeDynamics(self.uid, link, lateralFriction=config.finger_friction)
+        self.constraint = client.createConstraint(
+            self.uid, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position, childFrameOrientation=quaternion
+        )
+        self.track(T_world_park)
+        self.teleport(T_world_park, config.max_width_m)
+
+    def pose(self) -> np.ndarray:
+        """(4, 4) `T_world_grasp` of the hand now (its base frame is the grasp frame)."""
+        return pose_to_matrix(*self.client.getBasePositionAndOrientation(self.uid))
+
+    def teleport(self, T_world_grasp: np.ndarray, opening_m: float) -> None:
+        """Put the hand at a pose with the jaws `opening_m` apart, at rest, and hold it there."""
+        position, quaternion = matrix_to_pose(T_world_grasp)
+        self.client.resetBasePositionAndOrientation(self.uid, position, quaternion)
+        self.client.resetBaseVelocity(self.uid, [0, 0, 0], [0, 0, 0])
+        half = float(np.clip(opening_m, 0.0, self.config.max_width_m)) / 2
+        for joint in _FINGERS:
+            self.client.resetJointState(self.uid, joint, half, 0.0)
+        self.track(T_world_grasp)
+        self.command_opening(opening_m)
+
+    def track(self, T_world_grasp: np.ndarray) -> None:
+        """Make the constraint pull the hand toward `T_world_grasp` (takes effect as the world steps)."""
+        position, quaternion = matrix_to_pose(T_world_grasp)
+        self.client.changeConstraint(
+            self.constraint,
+            jointChildPivot=position,
+            jointChildFrameOrientation=quaternion,
+            maxForce=self.config.hand_force_n,
+        )
+
+    def command_opening(self, opening_m: float) -> None:
+        """Drive both fingers toward a jaw opening, each with the force and speed limits."""
+        half = float(np.clip(opening_m, 0.0, self.config.max_width_m)) / 2
+        for joint in _FINGERS:
+            self.client.setJointMotorControl2(
+                self.uid,
+                joint,
+                self.client.POSITION_CONTROL,
+                targetPosition=half,
+                force=self.config.finger_force_n,
+                maxVelocity=self.config.finger_speed_m_s,
+            )
+
+    def opening(self) -> float:
+        """Distance between the fingers' inner faces now, metres."""
+        return float(sum(self.client.getJointState(self.uid, joint)[0] for joint in _FINGERS))
+
+    def contact_force(self) -> float:
+        """Total normal force of every contact on the hand, newtons."""
+        return float(sum(point[9] for point in self.client.getContactPoints(bodyA=self.uid)))
+
+    def finger_contacts(self) -> list[set[int]]:
+        """For each finger, the set of body ids it touches."""
+        return [
+            {point[2] for point in self.client.getContactPoints(bodyA=self.uid, linkIndexA=joint)} for joint in _FINGERS
+        ]
+
+    def penetrates(self, body_uids: list[int]) -> bool:
+        """Whether the hand overlaps any of these bodies (signed distance below zero), without stepping."""
+        return any(
+            point[8] < 0 for uid in body_uids for point in self.client.getClosestPoints(self.uid, uid, distance=0.0)
+        )
