@@ -53,81 +53,87 @@ def _check_config(config: GraspConfig) -> None:
         raise InputError(f"grasps.n_robust_samples must be >= 1, got {config.n_robust_samples}")
 
 
-def wrench_basis(
-    points: np.ndarray, normals: np.ndarray, touching: np.ndarray, com: np.ndarray, config: GraspConfig
-) -> np.ndarray:
+def wrench_basis(points: np.ndarray, normals: np.ndarray, com: np.ndarray, config: GraspConfig) -> np.ndarray:
     """Contact wrench generators, one column per cone edge (and torsion sense), unit normal force each.
 
     Args:
-        points: (N, 2, P, 3) contact points of the two jaws' P pad probes.
-        normals: (N, 2, P, 3) outward surface normals there (contact forces push along −normal).
-        touching: (N, 2, P) which probes touch; the others get zero columns.
+        points: (M, 3) contact points.
+        normals: (M, 3) outward surface normals there (contact forces push along −normal).
         com: (3,) centre of mass; torques are about it.
         config: friction coefficient, cone edges, soft-finger torsion.
 
     Returns:
-        (N, 2, 6, P·E) generators per jaw: force (3) and torque (3) rows, E = edges (+ 2 if soft).
+        (M, 6, E) generators: force (3) and torque (3) rows, E = n_cone_edges (+ 2 with soft fingers).
     """
     mu = config.friction_coefficient
-    n, _, p, _ = points.shape
-    inward = -np.where(touching[..., None], normals, np.array([0.0, 0.0, 1.0]))
+    inward = -np.asarray(normals, dtype=np.float64)
     helper = np.zeros_like(inward)
-    np.put_along_axis(helper, np.argmin(np.abs(inward), axis=-1)[..., None], 1.0, axis=-1)
+    helper[np.arange(len(inward)), np.argmin(np.abs(inward), axis=1)] = 1.0
     t1 = np.cross(inward, helper)
-    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(inward, t1)
     phi = 2 * math.pi * np.arange(config.n_cone_edges) / config.n_cone_edges
-    tangents = np.cos(phi)[:, None] * t1[..., None, :] + np.sin(phi)[:, None] * t2[..., None, :]
-    forces = inward[..., None, :] + mu * tangents  # (N, 2, P, K, 3)
+    forces = inward[:, None, :] + mu * (np.cos(phi)[:, None] * t1[:, None, :] + np.sin(phi)[:, None] * t2[:, None, :])
     if config.soft_fingers:
-        forces = np.concatenate([forces, inward[..., None, :], inward[..., None, :]], axis=-2)
-    torques = np.cross(np.nan_to_num(points - com)[..., None, :], forces)
+        forces = np.concatenate([forces, inward[:, None, :], inward[:, None, :]], axis=1)
+    torques = np.cross(np.asarray(points - com)[:, None, :], forces)
     if config.soft_fingers:
         gamma = 2.0 / 3.0 * mu * config.soft_contact_radius_m
-        torques[..., -2, :] += gamma * inward
-        torques[..., -1, :] -= gamma * inward
-    wrenches = np.concatenate([forces, torques], axis=-1) * touching[..., None, None]  # (N, 2, P, E, 6)
-    return wrenches.reshape(n, 2, -1, 6).swapaxes(-1, -2)
+        torques[:, -2, :] += gamma * inward
+        torques[:, -1, :] -= gamma * inward
+    return np.concatenate([forces, torques], axis=2).swapaxes(1, 2)
 
 
 def resists(
-    basis: np.ndarray, target: np.ndarray, force_limit: float, length_m: float, tolerance: float
+    generators: np.ndarray,
+    problem: np.ndarray,
+    jaw: np.ndarray,
+    n_problems: int,
+    target: np.ndarray,
+    force_limit: float,
+    length_m: float,
+    tolerance: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Whether non-negative generator weights within the per-finger force limit reach each target wrench.
 
     Solves the NNLS feasibility problem [G 0; B I] [α; s] = [w; F; F], α, s ≥ 0, where B sums each
     jaw's weights (its normal force) and s are slacks: zero residual exactly when the wrench is
     reachable within the limit. Torque rows are divided by `length_m` so both kinds share units.
-    Zero columns (probes that do not touch) are dropped before solving.
 
     Args:
-        basis: (N, 2, 6, C) generators per jaw from `wrench_basis`.
+        generators: (M, 6, E) generators of all contacts, from `wrench_basis`.
+        problem: (M,) sorted index of the grasp each contact belongs to.
+        jaw: (M,) 0 or 1, the jaw each contact belongs to.
+        n_problems: number of grasps N; a grasp without contacts does not resist.
         target: (N, 6) or (6,) wrench the contacts must exert (force N, torque N·m).
         force_limit: F, largest normal force per finger, N.
         length_m: characteristic length of the object for torque scaling, metres.
         tolerance: residual, in newtons, below which the wrench counts as reached.
 
     Returns:
-        resisted: (N,) bool, residual: (N,) float64 newtons.
+        resisted: (N,) bool, residual: (N,) float64 newtons (inf without contacts).
     """
-    n, _, _, c = basis.shape
-    target = np.broadcast_to(np.asarray(target, dtype=np.float64), (n, 6))
-    A = np.zeros((n, 8, 2 * c + 2))
-    A[:, :6, :c] = basis[:, 0]
-    A[:, :6, c : 2 * c] = basis[:, 1]
-    A[:, 3:6, : 2 * c] /= length_m
-    A[:, 6, :c] = 1.0
-    A[:, 7, c : 2 * c] = 1.0
-    A[:, 6, 2 * c] = 1.0
-    A[:, 7, 2 * c + 1] = 1.0
-    used = np.abs(A[:, :6]).sum(axis=1) > 0
-    used[:, 2 * c :] = True
-    A[:, 6:, : 2 * c] *= used[:, None, : 2 * c]
-    b = np.zeros((n, 8))
-    b[:, :3] = target[:, :3]
-    b[:, 3:6] = target[:, 3:] / length_m
+    e = generators.shape[2]
+    scaled = np.array(generators, dtype=np.float64)
+    scaled[:, 3:] /= length_m
+    b = np.zeros((n_problems, 8))
+    b[:, :6] = np.broadcast_to(np.asarray(target, dtype=np.float64), (n_problems, 6))
+    b[:, 3:6] /= length_m
     b[:, 6:] = force_limit
-    residual = np.array([nnls(A[i][:, used[i]], b[i])[1] for i in range(n)], dtype=np.float64)
+    starts = np.searchsorted(problem, np.arange(n_problems + 1))
+    residual = np.full(n_problems, np.inf)
+    for i in range(n_problems):
+        s, t = starts[i], starts[i + 1]
+        if s == t:
+            continue
+        k = (t - s) * e
+        A = np.zeros((8, k + 2))
+        A[:6, :k] = scaled[s:t].transpose(1, 0, 2).reshape(6, k)
+        on_first = np.repeat(jaw[s:t] == 0, e)
+        A[6, :k] = on_first
+        A[7, :k] = ~on_first
+        A[6, k] = A[7, k + 1] = 1.0
+        residual[i] = nnls(A, b[i])[1]
     return residual <= tolerance, residual
 
 
@@ -160,11 +166,9 @@ def wrench_resistance_batch(
     openings = Gripper(config.gripper).opening(grasps.widths)
     contacts = close_jaws(mesh, grasps.centers, grasps.axes, grasps.approaches, openings, config.gripper)
     ok = contacts.valid & (contacts.widths >= config.gripper.min_width_m - 1e-9)
-    out = np.zeros(len(grasps), dtype=bool)
-    if ok.any():
-        basis = wrench_basis(contacts.points[ok], contacts.normals[ok], contacts.touching[ok], com, config)
-        out[ok] = resists(basis, target, config.finger_force_limit_n, length, tol)[0]
-    return out
+    problem, jaw, probe = np.nonzero(contacts.touching & ok[:, None, None])
+    generators = wrench_basis(contacts.points[problem, jaw, probe], contacts.normals[problem, jaw, probe], com, config)
+    return resists(generators, problem, jaw, len(grasps), target, config.finger_force_limit_n, length, tol)[0]
 
 
 def _check_grasp(grasp: ParallelJawGrasp) -> ParallelJawGrasp:
