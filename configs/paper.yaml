@@ -6,3 +6,9 @@ trajectory:
 radnet:                       # our Zhu et al. 2022-sized widths (Evo-NeRF C.2 names no channel counts)
   location_widths: [8, 16, 32, 64]
   rotation_widths: [8, 16, 16, 32]
+grasps:                       # Evo-NeRF B (the dataclass defaults; written out here for reference)
+  n_stable_poses: 10
+  n_grasps_per_pose: 1000
+  n_robust_samples: 10
+  sigma_translation_m: 0.003
+  sigma_rotation_rad: 0.003
