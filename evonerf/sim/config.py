@@ -12,30 +12,12 @@ __all__ = ["SimConfig", "SimGripperConfig"]
 
 @dataclass
 class SimGripperConfig:
-    """The simulated parallel-jaw gripper: geometry of the labelling gripper, plus its dynamics.
+    """Dynamics of the simulated parallel-jaw gripper.
 
-    The geometric fields carry the names and defaults of `datasets.gripper.GripperConfig` (the
-    labelling gripper, `grasps.gripper`) so the two describe the same YuMi-like hand.
+    Its geometry is not here: the hand is built from `grasps.gripper` (`datasets.gripper.GripperConfig`),
+    the gripper the grasp labels were made for, so the simulated and the labelling hand cannot drift apart.
     """
 
-    max_width_m: float = 0.05
-    """largest jaw opening (stroke), metres — 50 mm, the ABB YuMi smart gripper's 0-50 mm stroke"""
-    finger_length_m: float = 0.04
-    """finger length from palm to tip, metres — 40 mm, as grasps.gripper (our estimate of the YuMi fingers)"""
-    finger_width_m: float = 0.02
-    """finger size across the closing plane (grasp y), metres — 20 mm, as grasps.gripper"""
-    finger_thickness_m: float = 0.008
-    """finger size along the closing axis, metres — 8 mm, as grasps.gripper"""
-    pad_length_m: float = 0.02
-    """contact pad length along the approach; the grasp centre is the pad centre, metres — 20 mm, as grasps.gripper"""
-    palm_width_m: float = 0.08
-    """palm size along the closing axis, metres — 80 mm, as grasps.gripper"""
-    palm_thickness_m: float = 0.035
-    """palm size across the closing plane (grasp y), metres — 35 mm, as grasps.gripper"""
-    palm_height_m: float = 0.05
-    """palm size along the approach, metres — 50 mm, as grasps.gripper"""
-    open_margin_m: float = 0.01
-    """jaws open this far beyond each side of the grasp width before closing, metres — 10 mm, as grasps.gripper"""
     palm_mass_kg: float = 0.25
     """mass of the palm, kg — 0.25 kg, our estimate of the YuMi smart gripper body"""
     finger_mass_kg: float = 0.02

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from configs import ConfigError, atomic_write
+from datasets.gripper import Gripper as HandGeometry
+from datasets.gripper import GripperConfig
 from evonerf.sim.body import matrix_to_pose, pose_to_matrix
 from evonerf.sim.config import SimGripperConfig
 
@@ -40,53 +42,33 @@ def _link(name: str, mass: float, size: np.ndarray, centre: np.ndarray) -> str:
     )
 
 
-def gripper_urdf(config: SimGripperConfig) -> str:
-    """URDF text of the hand: a palm box and two finger boxes on prismatic joints (opening/2 each)."""
-    c = config
-    sizes = {
-        k: getattr(c, k)
-        for k in (
-            "max_width_m",
-            "finger_length_m",
-            "finger_width_m",
-            "finger_thickness_m",
-            "pad_length_m",
-            "palm_width_m",
-            "palm_thickness_m",
-            "palm_height_m",
-            "palm_mass_kg",
-            "finger_mass_kg",
-            "finger_force_n",
-            "finger_speed_m_s",
-        )
-    }
-    bad = [k for k, v in sizes.items() if not v > 0]
-    if bad:
-        raise ConfigError(f"sim.gripper.{bad[0]} must be positive, got {sizes[bad[0]]}")
-    tip_z = c.pad_length_m / 2
-    palm_top = tip_z - c.finger_length_m
-    palm = _link(
-        "palm",
-        c.palm_mass_kg,
-        np.array([c.palm_width_m, c.palm_thickness_m, c.palm_height_m]),
-        np.array([0.0, 0.0, palm_top - c.palm_height_m / 2]),
-    )
-    finger_size = np.array([c.finger_thickness_m, c.finger_width_m, c.finger_length_m])
-    parts = [palm]
-    for name, sign in (("finger_neg", -1.0), ("finger_pos", 1.0)):
-        centre = np.array([sign * c.finger_thickness_m / 2, 0.0, tip_z - c.finger_length_m / 2])
-        parts.append(_link(name, c.finger_mass_kg, finger_size, centre))
+def gripper_urdf(geometry: GripperConfig, dynamics: SimGripperConfig) -> str:
+    """URDF text of the hand: the palm and finger boxes of `datasets.gripper`, fingers on prismatic joints.
+
+    Each finger joint's position is half the jaw opening; at 0 the fingers' inner faces meet at x = 0.
+    """
+    extents, centres = HandGeometry(geometry).boxes(0.0)  # (3, 3) each: palm, finger -x, finger +x
+    d = dynamics
+    for name in ("palm_mass_kg", "finger_mass_kg", "finger_force_n", "finger_speed_m_s", "hand_force_n"):
+        if not getattr(d, name) > 0:
+            raise ConfigError(f"sim.gripper.{name} must be positive, got {getattr(d, name)}")
+    parts = [_link("palm", d.palm_mass_kg, extents[0], centres[0])]
+    for name, sign, size, centre in (
+        ("finger_neg", -1.0, extents[1], centres[1]),
+        ("finger_pos", 1.0, extents[2], centres[2]),
+    ):
+        parts.append(_link(name, d.finger_mass_kg, size, centre))
         parts.append(
             f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
-            f'<origin xyz="0 0 0"/><axis xyz="{sign:g} 0 0"/><limit lower="0" upper="{c.max_width_m / 2:.9g}" '
-            f'effort="{c.finger_force_n:.9g}" velocity="{c.finger_speed_m_s:.9g}"/></joint>'
+            f'<origin xyz="0 0 0"/><axis xyz="{sign:g} 0 0"/><limit lower="0" upper="{geometry.max_width_m / 2:.9g}" '
+            f'effort="{d.finger_force_n:.9g}" velocity="{d.finger_speed_m_s:.9g}"/></joint>'
         )
     return '<?xml version="1.0"?>\n<robot name="parallel_jaw">' + "".join(parts) + "</robot>\n"
 
 
-def write_gripper_urdf(config: SimGripperConfig, folder: Path) -> Path:
+def write_gripper_urdf(geometry: GripperConfig, dynamics: SimGripperConfig, folder: Path) -> Path:
     """Write the hand's URDF into `folder` (named by its content's hash) and return its path."""
-    text = gripper_urdf(config)
+    text = gripper_urdf(geometry, dynamics)
     path = Path(folder) / f"gripper_{hashlib.sha256(text.encode()).hexdigest()[:16]}.urdf"
     if not path.is_file():
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -97,9 +79,13 @@ def write_gripper_urdf(config: SimGripperConfig, folder: Path) -> Path:
 class Gripper:
     """The hand in one pybullet client: teleport, track a target pose, command the jaw opening."""
 
-    def __init__(self, client, config: SimGripperConfig, urdf_path: Path, T_world_park: np.ndarray):
+    def __init__(
+        self, client, geometry: GripperConfig, dynamics: SimGripperConfig, urdf_path: Path, T_world_park: np.ndarray
+    ):
         self.client = client
-        self.config = config
+        self.geometry = HandGeometry(geometry)
+        self.config = config = dynamics
+        self.max_width_m = geometry.max_width_m
         position, quaternion = matrix_to_pose(T_world_park)
         self.uid = client.loadURDF(str(urdf_path), position, quaternion, useFixedBase=False)
         for link in (-1, *_FINGERS):
@@ -108,7 +94,7 @@ class Gripper:
             self.uid, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position, childFrameOrientation=quaternion
         )
         self.track(T_world_park)
-        self.teleport(T_world_park, config.max_width_m)
+        self.teleport(T_world_park, self.max_width_m)
 
     def pose(self) -> np.ndarray:
         """(4, 4) `T_world_grasp` of the hand now (its base frame is the grasp frame)."""
@@ -119,7 +105,7 @@ class Gripper:
         position, quaternion = matrix_to_pose(T_world_grasp)
         self.client.resetBasePositionAndOrientation(self.uid, position, quaternion)
         self.client.resetBaseVelocity(self.uid, [0, 0, 0], [0, 0, 0])
-        half = float(np.clip(opening_m, 0.0, self.config.max_width_m)) / 2
+        half = float(np.clip(opening_m, 0.0, self.max_width_m)) / 2
         for joint in _FINGERS:
             self.client.resetJointState(self.uid, joint, half, 0.0)
         self.track(T_world_grasp)
@@ -137,7 +123,7 @@ class Gripper:
 
     def command_opening(self, opening_m: float) -> None:
         """Drive both fingers toward a jaw opening, each with the force and speed limits."""
-        half = float(np.clip(opening_m, 0.0, self.config.max_width_m)) / 2
+        half = float(np.clip(opening_m, 0.0, self.max_width_m)) / 2
         for joint in _FINGERS:
             self.client.setJointMotorControl2(
                 self.uid,

@@ -18,6 +18,7 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from configs import ConfigError, InputError
+from datasets.gripper import GripperConfig
 from datasets.scene import Scene
 from evonerf.sim.body import Body
 from evonerf.sim.config import SimConfig
@@ -62,8 +63,15 @@ def _check_pose(T: np.ndarray) -> np.ndarray:
 class World:
     """A table (static plane at z = 0), dynamic objects by scene id, and the gripper."""
 
-    def __init__(self, config: SimConfig | None = None):
+    def __init__(self, config: SimConfig | None = None, gripper: GripperConfig | None = None):
+        """An empty table and the parked hand.
+
+        Args:
+            config: the `sim` section.
+            gripper: the hand's geometry — pass `grasps.gripper` so it is the hand the labels assume.
+        """
         self.config = config = config or SimConfig()
+        geometry = gripper or GripperConfig()
         if not config.timestep_s > 0 or not config.waypoint_step_m > 0 or not config.approach_speed_m_s > 0:
             raise ConfigError("sim.timestep_s, sim.waypoint_step_m and sim.approach_speed_m_s must be positive")
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
@@ -79,14 +87,15 @@ class World:
         T_world_park[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach pointing down
         T_world_park[2, 3] = _PARK_HEIGHT_M
         self._T_world_park = T_world_park
-        self.gripper = Gripper(self.client, config.gripper, write_gripper_urdf(config.gripper, cache), T_world_park)
+        urdf = write_gripper_urdf(geometry, config.gripper, cache)
+        self.gripper = Gripper(self.client, geometry, config.gripper, urdf, T_world_park)
         self.bodies: dict[int, Body] = {}
         self.steps = 0
 
     @classmethod
-    def from_scene(cls, scene: Scene, config: SimConfig | None = None) -> "World":
-        """A world with every object of `scene` at its pose, settled for `config.settle_s`."""
-        world = cls(config)
+    def from_scene(cls, scene: Scene, config: SimConfig | None = None, gripper: GripperConfig | None = None) -> "World":
+        """A world with every object of `scene` at its pose, settled for `config.settle_s` (see `__init__`)."""
+        world = cls(config, gripper)
         for obj in scene.objects:
             world.add(obj.object_id, obj.mesh, obj.T_world_obj, f"object {obj.object_id} ({obj.kind})")
         world.step_for(world.config.settle_s)
@@ -160,7 +169,8 @@ class World:
             grasp: a `TopDownGrasp` (its pose and width are used) or a (4, 4) `T_world_grasp` whose
                 x is the closing axis and +z the approach; the origin is midway between the finger pads.
             width_m: the object width between the contacts, metres; required with a matrix, overrides
-                a `TopDownGrasp`'s width. The jaws open to width + 2 × open_margin_m (at most the stroke).
+                a `TopDownGrasp`'s width. The jaws open to width + 2 × `open_margin_m` of the
+                gripper geometry (at most its stroke), as the labelling gripper does.
 
         Returns:
             the outcome. On success the held object is removed; otherwise every object stays where
@@ -175,9 +185,9 @@ class World:
                 raise InputError("execute_grasp: a grasp pose needs its width_m")
         if not (math.isfinite(width_m) and width_m >= 0):
             raise InputError(f"grasp width must be a finite number >= 0, got {width_m}")
-        c, g = self.config, self.config.gripper
+        c, max_width = self.config, self.gripper.max_width_m
         start = self.steps
-        opening = min(width_m + 2 * g.open_margin_m, g.max_width_m)
+        opening = float(self.gripper.geometry.opening(width_m))
         T_world_pregrasp = T_world_grasp.copy()
         T_world_pregrasp[:3, 3] -= c.pregrasp_distance_m * T_world_grasp[:3, 2]
         self.gripper.teleport(T_world_pregrasp, opening)
@@ -209,9 +219,9 @@ class World:
         success = reason == "success"
         if success:
             self.remove(held)
-        self.gripper.command_opening(g.max_width_m)
+        self.gripper.command_opening(max_width)
         self.step_for(c.close_s if not success and math.isfinite(closed) else 0.0)
-        self.gripper.teleport(self._T_world_park, g.max_width_m)
+        self.gripper.teleport(self._T_world_park, max_width)
         self.step_for(c.settle_s)
         outcome = GraspOutcome(success, reason, held, closed, (self.steps - start) * c.timestep_s)
         log.debug("grasp at %s: %s", np.round(T_world_grasp[:3, 3], 4).tolist(), outcome)
