@@ -44,8 +44,8 @@ class GraspOutcome:
     reason: GraspReason
     object_id: int | None
     """the object held between the fingers (removed from the world on success), else None"""
-    closed_width_m: float
-    """jaw opening after closing (0 when the fingers met), metres; NaN when it never closed"""
+    closed_width_m: float | None
+    """jaw opening after closing (about 0 when the fingers met), metres; None when it never closed"""
     sim_seconds: float
     """simulated time the attempt took, including the settling after it, seconds"""
 
@@ -192,7 +192,7 @@ class World:
         T_world_pregrasp[:3, 3] -= c.pregrasp_distance_m * T_world_grasp[:3, 2]
         self.gripper.teleport(T_world_pregrasp, opening)
         others = [self.table] + [b.uid for b in self.bodies.values()]
-        held, closed, reason = None, math.nan, "success"
+        held, closed, reason = None, None, "success"
         if self.gripper.penetrates(others):
             reason = "pregrasp_collision"
         elif not self._move(T_world_grasp, abort_on_contact=True):
@@ -220,7 +220,7 @@ class World:
         if success:
             self.remove(held)
         self.gripper.command_opening(max_width)
-        self.step_for(c.close_s if not success and math.isfinite(closed) else 0.0)
+        self.step_for(c.close_s if not success and closed is not None else 0.0)
         self.gripper.teleport(self._T_world_park, max_width)
         self.step_for(c.settle_s)
         outcome = GraspOutcome(success, reason, held, closed, (self.steps - start) * c.timestep_s)
