@@ -24,6 +24,7 @@ __all__ = [
     "ParallelJawGrasp",
     "GraspBatch",
     "Contacts",
+    "check_config",
     "check_mesh",
     "close_jaws",
     "rotate_about",
@@ -194,6 +195,24 @@ class GraspBatch:
         return GraspBatch(self.centers @ R.T + t, self.axes @ R.T, self.approaches @ R.T, self.widths.copy())
 
 
+def check_config(config: GraspConfig) -> GraspConfig:
+    """`config` if its numbers make sense, else an InputError naming the field."""
+    Gripper(config.gripper)
+    if config.friction_coefficient < 0:
+        raise InputError(f"grasps.friction_coefficient must be >= 0, got {config.friction_coefficient}")
+    if config.n_cone_edges < 3:
+        raise InputError(f"grasps.n_cone_edges must be >= 3, got {config.n_cone_edges}")
+    if not config.finger_force_limit_n > 0:
+        raise InputError(f"grasps.finger_force_limit_n must be positive, got {config.finger_force_limit_n}")
+    if config.n_robust_samples < 1:
+        raise InputError(f"grasps.n_robust_samples must be >= 1, got {config.n_robust_samples}")
+    if config.sigma_translation_m < 0 or config.sigma_rotation_rad < 0:
+        raise InputError("grasps.sigma_translation_m and grasps.sigma_rotation_rad must be >= 0")
+    if config.soft_contact_radius_m < 0 or config.wrench_tolerance < 0:
+        raise InputError("grasps.soft_contact_radius_m and grasps.wrench_tolerance must be >= 0")
+    return config
+
+
 def check_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
     """`mesh` if grasps on it are defined (a watertight triangle mesh enclosing volume), else a MeshError."""
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
@@ -358,6 +377,7 @@ def sample_antipodal(
         GraspBatch of at most `n` grasps in the object frame (fewer if `max_sampling_rounds` run out).
     """
     check_mesh(mesh)
+    check_config(config)
     if n < 0:
         raise InputError(f"number of grasps must be >= 0, got {n}")
     T = np.eye(4) if T_table_obj is None else np.asarray(T_table_obj, dtype=np.float64)

@@ -42,8 +42,9 @@ class GripperConfig:
     """palm size along the approach, metres — 50 mm, our estimate of the YuMi gripper body"""
     pad_points: int = 3
     """contact probes per pad side: a pad_points × pad_points grid over the finger pad — 3, our choice"""
-    pad_compliance_m: float = 0.002
-    """pad points this close to the first touch also touch: the rubber pad's give, metres — 2 mm, our choice"""
+    pad_compliance_m: float = 0.004
+    """pad probes this close to the first touch also touch: the give of silicone finger pads, metres — 4 mm,
+    our choice (with 2 mm, rigid-like pads, top-down rim pinches on wine glasses score almost nothing)"""
     open_margin_m: float = 0.01
     """jaws open this far beyond each contact before closing, metres — 10 mm, our choice (> 3σ of pose noise)"""
     approach_distance_m: float = 0.1

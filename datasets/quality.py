@@ -15,7 +15,15 @@ import trimesh
 from scipy.optimize import nnls
 
 from configs import InputError
-from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, check_mesh, close_jaws, rotate_about
+from datasets.grasps import (
+    GraspBatch,
+    GraspConfig,
+    ParallelJawGrasp,
+    check_config,
+    check_mesh,
+    close_jaws,
+    rotate_about,
+)
 from datasets.gripper import Gripper
 
 __all__ = [
@@ -40,17 +48,6 @@ def object_mass(mesh: trimesh.Trimesh, config: GraspConfig) -> float:
             f"{config.density_kg_m3}, volume {mesh.volume:.3g} m³)"
         )
     return mass
-
-
-def _check_config(config: GraspConfig) -> None:
-    if config.friction_coefficient < 0:
-        raise InputError(f"grasps.friction_coefficient must be >= 0, got {config.friction_coefficient}")
-    if config.n_cone_edges < 3:
-        raise InputError(f"grasps.n_cone_edges must be >= 3, got {config.n_cone_edges}")
-    if not config.finger_force_limit_n > 0:
-        raise InputError(f"grasps.finger_force_limit_n must be positive, got {config.finger_force_limit_n}")
-    if config.n_robust_samples < 1:
-        raise InputError(f"grasps.n_robust_samples must be >= 1, got {config.n_robust_samples}")
 
 
 def wrench_basis(points: np.ndarray, normals: np.ndarray, com: np.ndarray, config: GraspConfig) -> np.ndarray:
@@ -161,7 +158,7 @@ def wrench_resistance_batch(
     The jaws open to the nominal width plus margins (`Gripper.opening`) and close onto the mesh;
     a grasp whose jaws start inside the material, miss it or close below the stroke does not resist.
     """
-    _check_config(config)
+    check_config(config)
     target, com, length, tol = _targets(mesh, config, gravity_obj)
     openings = Gripper(config.gripper).opening(grasps.widths)
     contacts = close_jaws(mesh, grasps.centers, grasps.axes, grasps.approaches, openings, config.gripper)
@@ -211,7 +208,7 @@ def robust_wrench_resistance_batch(
     gravity_obj: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) float64 success probabilities: wrench resistance averaged over `n_robust_samples` perturbations."""
-    _check_config(config)
+    check_config(config)
     if len(grasps) == 0:
         return np.zeros(0)
     s = config.n_robust_samples
