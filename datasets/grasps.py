@@ -252,6 +252,8 @@ class Contacts:
     """(N, 2, P) bool: the probe touches, within the pad compliance of its jaw's first touch"""
     widths: np.ndarray
     """(N,) jaw opening at first touch on both sides, metres (NaN where invalid)"""
+    travel: np.ndarray
+    """(N, 2) distance each jaw moved before its first touch, metres (inf where it touched nothing)"""
 
 
 def close_jaws(
@@ -299,7 +301,7 @@ def close_jaws(
     touching = within & (t <= t_first[..., None] + gripper.pad_compliance_m) & valid[:, None, None]
     points = origins + directions * np.where(touching, t, np.nan)[..., None]
     widths = np.where(valid, openings - t_first.sum(axis=1), np.nan)
-    return Contacts(valid, points, normals, touching, widths)
+    return Contacts(valid, points, normals, touching, widths, t_first)
 
 
 def _sample_surface(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -394,9 +396,11 @@ def sample_antipodal(
         centers = (p1 + p2) / 2
         approaches = _approaches(axes, down_obj, rng, config.approach_spread_rad)
         contacts = close_jaws(mesh, centers, axes, approaches, gripper.opening(widths), config.gripper)
-        # Tilted or curved pads touch first at their edges: the label's width is where the pads stop.
+        # Tilted or curved pads touch first at their edges: the label is the midpoint and the opening
+        # of the pads where they stop, not of the sampled contact pair.
         ok = contacts.valid & (contacts.widths >= config.gripper.min_width_m)
-        batch = GraspBatch(centers, axes, approaches, np.where(ok, contacts.widths, 0.0))[ok]
+        shift = np.where(ok, (contacts.travel[:, 0] - contacts.travel[:, 1]) / 2, 0.0)
+        batch = GraspBatch(centers + axes * shift[:, None], axes, approaches, np.where(ok, contacts.widths, 0.0))[ok]
         T_table_grasp = T @ batch.T_obj_grasp()
         open_w = gripper.opening(batch.widths)
         clear = ~gripper.below_table(T_table_grasp, open_w, approach_m)

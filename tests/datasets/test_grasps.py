@@ -12,10 +12,19 @@ import pytest
 import trimesh
 
 from configs import InputError
-from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, sample_antipodal
+from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, close_jaws, sample_antipodal
 from datasets.gripper import Gripper, GripperConfig
-from datasets.labels import ObjectLabels, PoseLabels, SceneGrasps, label_object, project_top_down, scene_grasps
-from datasets.scene import Scene, SceneObject, fcl_object
+from datasets.labels import (
+    ObjectLabels,
+    PoseLabels,
+    SceneGrasps,
+    label_object,
+    label_scene,
+    project_top_down,
+    scene_grasps,
+)
+from datasets.objects import make_glassware
+from datasets.scene import Scene, SceneObject, fcl_object, stable_poses
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
 X, Y, Z = np.eye(3)
@@ -122,6 +131,11 @@ def test_antipodal_samples_on_a_box_are_in_friction_cones_and_clear():
     approach_m = config.gripper.approach_distance_m
     assert not gripper.below_table(T, opening, approach_m).any()
     assert not gripper.collides(T, opening, [fcl_object(box)], [box.bounds], approach_m).any()
+    # Each label is centred between the pads where they stop: closing it again, both jaws travel alike.
+    contacts = close_jaws(box, grasps.centers, grasps.axes, grasps.approaches, opening, config.gripper)
+    assert contacts.valid.all()
+    assert np.allclose(contacts.widths, grasps.widths, atol=1e-7)
+    assert np.allclose(contacts.travel[:, 0], contacts.travel[:, 1], atol=1e-7)
     # The 40 mm and 80 mm sides only fit the 50 mm stroke across their 30 mm and 40 mm widths.
     assert np.all(np.abs(grasps.axes[:, 2]) < 0.9)
 
@@ -193,6 +207,35 @@ def test_project_top_down_pixels_and_angles():
     assert np.allclose(quality, [0.5, 0.6, 0.7])
     x, y = spec.pixel_to_world(labels[0, 0], labels[0, 1])  # back to the world through the grid
     assert np.allclose([x, y], [0.1, -0.05])
+
+
+def test_label_scene_gives_reproducible_top_down_labels_on_the_grid():
+    objects = []
+    for object_id, (kind, x) in enumerate([("tumbler", -0.08), ("wineglass", 0.08)], start=1):
+        mesh = make_glassware(kind, np.random.default_rng(object_id))
+        poses, _ = stable_poses(mesh, 10)
+        upright = int(np.argmax(poses[:, 2, 2]))
+        T_world_obj = poses[upright].copy()
+        T_world_obj[:2, 3] += (x, 0.05)
+        objects.append(SceneObject(object_id, kind, mesh, T_world_obj, upright))
+    scene = Scene(objects)
+    spec = HeightmapSpec(128, 0.0045)
+    labels, quality = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
+    again, quality_again = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
+    assert np.array_equal(labels, again) and np.array_equal(quality, quality_again)
+    assert labels.dtype == np.float32 and labels.shape == (len(quality), 5) and len(quality) > 0
+    assert np.all((labels[:, :2] >= -0.5) & (labels[:, :2] < 127.5))
+    assert np.all((labels[:, 2] >= 0) & (labels[:, 2] < math.pi))
+    assert np.all((quality >= 0) & (quality <= 1))
+    # Every label is near one of the objects: within its footprint radius of its centre on the grid.
+    x, y = spec.pixel_to_world(labels[:, 0], labels[:, 1])
+    near = np.zeros(len(labels), dtype=bool)
+    for obj in scene.objects:
+        world = obj.world_mesh()
+        centre = world.bounds.mean(0)[:2]
+        radius = np.linalg.norm(world.bounds[1, :2] - world.bounds[0, :2]) / 2
+        near |= np.hypot(x - centre[0], y - centre[1]) <= radius + 1e-6
+    assert near.all()
 
 
 def test_cli_writes_grasps_metrics_config_and_picture(tmp_path):
