@@ -19,11 +19,11 @@ _SOURCES = {
     "HeightmapSpec": "radnet.heightmap",
     "TopDownGrasp": "radnet.heightmap",
     "wrap_angle": "radnet.heightmap",
-    "predict": "radnet.predict",
-    "predict_maps": "radnet.predict",
-    "fill_heightmap": "radnet.predict",
-    "object_mask": "radnet.predict",
-    "extract_patches": "radnet.predict",
+    "predict": "radnet.inference",
+    "predict_maps": "radnet.inference",
+    "fill_heightmap": "radnet.inference",
+    "object_mask": "radnet.inference",
+    "extract_patches": "radnet.inference",
 }
 
 __all__ = list(_SOURCES)

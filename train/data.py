@@ -17,7 +17,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from configs import InputError
 from radnet.config import PredictConfig
-from radnet.predict import fill_heightmap, object_mask
+from radnet.inference import fill_heightmap, object_mask
 from train import augment, targets
 from train.config import TrainConfig
 from train.dataset import SceneEntry, load_scene, read_index

@@ -22,7 +22,7 @@ from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 import configs
 import radnet
 from radnet.heightmap import HeightmapSpec
-from radnet.predict import predict, predict_maps
+from radnet.inference import predict, predict_maps
 from train.data import RadNetDataModule
 from train.module import RadNetModule
 from train.pictures import draw_grasps

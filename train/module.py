@@ -19,8 +19,8 @@ import torch.nn.functional as F
 
 import configs
 from radnet.config import RadNetConfig
+from radnet.inference import extract_patches
 from radnet.model import RadNet, checkpoint_payload, weights_state
-from radnet.predict import extract_patches
 from train import metrics
 from train.config import TrainConfig
 

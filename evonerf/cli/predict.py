@@ -45,7 +45,7 @@ def _read_heightmap(path: Path) -> np.ndarray:
 def run(args: argparse.Namespace, config: Config) -> None:
     import radnet
     from radnet.heightmap import HeightmapSpec
-    from radnet.predict import predict, predict_maps
+    from radnet.inference import predict, predict_maps
     from train.pictures import draw_grasps
 
     heightmap = _read_heightmap(args.heightmap)

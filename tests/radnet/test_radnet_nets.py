@@ -1,0 +1,138 @@
+"""Equivariance of the two nets, export() against the equivariant modules, checkpoints and their errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+import radnet
+from configs import InputError
+from radnet import RadNet, RadNetConfig
+from radnet.groups import angle_to_bin, bin_angles
+
+SMALL = RadNetConfig(location_widths=(2, 4, 4), rotation_widths=(2, 2, 4, 4), patch_px=32)
+
+
+@pytest.fixture(scope="module")
+def net() -> RadNet:
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        model = RadNet(SMALL)
+    # non-trivial batch-norm statistics, so export() has something to get wrong
+    model.train()
+    with torch.no_grad():
+        for _ in range(3):
+            model.location(torch.rand(2, 1, 32, 32, generator=torch.Generator().manual_seed(1)) * 0.1)
+            model.rotation(torch.rand(4, 1, 32, 32, generator=torch.Generator().manual_seed(2)) * 0.1)
+    return model.eval()
+
+
+def _blobs(size: int, seed: int) -> torch.Tensor:
+    """A smooth random heightmap (rotations of it are well defined away from the border)."""
+    rng = np.random.default_rng(seed)
+    h = ndimage.gaussian_filter(rng.random((size, size)), 2.0) * 0.3
+    v, u = np.mgrid[:size, :size] - (size - 1) / 2
+    h *= (u**2 + v**2) < (0.45 * size) ** 2  # zero near the border: rotations do not cut the content
+    return torch.tensor(h, dtype=torch.float32)[None, None]
+
+
+def test_location_map_rotates_exactly_with_90_degree_turns(net):
+    x = _blobs(32, 0)
+    with torch.no_grad():
+        y = net.location(x)
+        for k in (1, 2, 3):
+            y_rot = net.location(torch.rot90(x, k, (2, 3)))
+            torch.testing.assert_close(y_rot, torch.rot90(y, k, (2, 3)), atol=1e-5, rtol=0)
+    assert y.std() > 1e-3  # the map is not constant, so the check means something
+
+
+def test_rotation_bins_shift_by_four_for_90_degrees(net):
+    x = _blobs(32, 1)
+    with torch.no_grad():
+        r = net.rotation(x)
+        r90 = net.rotation(torch.rot90(x, 1, (2, 3)))
+    torch.testing.assert_close(r90, torch.roll(r, 4, dims=1), atol=1e-5, rtol=0)
+    assert r.std() > 1e-4
+
+
+def test_45_degree_turn_is_approximately_equivariant(net):
+    # scipy.ndimage.rotate(+45°) turns the image counter-clockwise as imshow shows it, i.e. the world by +45°.
+    # The 45° turn does not map the pixel grid onto itself, so equivariance is approximate: on a smooth
+    # heightmap the location map of the turned input is within 35 % of the map's range of the turned map
+    # (inner disc, away from the border). (The untrained rotation net's bins are NOT close to a 2-bin shift at
+    # 45°: its 3×3 filters and 2×2 pools are far from 22.5°-steerable; only the exact 90° check is asserted.)
+    rng = np.random.default_rng(7)
+    h = ndimage.gaussian_filter(rng.random((32, 32)), 4.0)
+    v, u = np.mgrid[:32, :32] - 15.5
+    h = ((h - h.mean()) / h.std() * 0.03 + 0.05) * np.clip(12.8 - np.hypot(u, v), 0, 4) / 4
+    x = torch.tensor(h, dtype=torch.float32)[None, None]
+    x45 = torch.tensor(ndimage.rotate(h, 45, reshape=False, order=3), dtype=torch.float32)[None, None]
+    with torch.no_grad():
+        y, y45 = net.location(x)[0, 0].numpy(), net.location(x45)[0, 0].numpy()
+    inner = (u**2 + v**2) < 9.6**2
+    error = np.abs(ndimage.rotate(y, 45, reshape=False, order=3) - y45)[inner].max()
+    assert error < 0.35 * np.ptp(y[inner])
+    assert error < 0.5 * np.abs(np.rot90(y) - y45)[inner].max()  # much closer than a wrong (90°) answer
+
+
+def test_bins_and_angles_agree():
+    angles = bin_angles(8)
+    assert angles[4] == pytest.approx(math.pi / 2)
+    np.testing.assert_array_equal(angle_to_bin(angles, 8), np.arange(8))
+    assert angle_to_bin(math.pi - 0.01, 8) == 0  # angles wrap modulo π
+
+
+def test_export_matches_equivariant_module(net):
+    exported = net.export()
+    from e2cnn import nn as enn
+
+    assert not any(isinstance(m, enn.EquivariantModule) for m in exported.modules())
+    x = _blobs(32, 3)
+    p = torch.rand(5, 1, 32, 32, generator=torch.Generator().manual_seed(4)) * 0.1
+    with torch.no_grad():
+        torch.testing.assert_close(exported.location(x), net.location(x), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(exported.rotation(p), net.rotation(p), atol=1e-5, rtol=1e-5)
+        # a patch of another size still gives 8 bins (spatial pooling before the 1×1 layer)
+        assert exported.rotation(torch.rand(2, 1, 24, 24)).shape == (2, 8)
+
+
+def test_default_net_shapes():
+    net = RadNet()
+    assert net.bins == 8
+    with torch.no_grad():
+        net.eval()
+        assert net.location(torch.zeros(1, 1, 64, 64)).shape == (1, 1, 64, 64)
+        assert net.rotation(torch.zeros(3, 1, 32, 32)).shape == (3, 8)
+
+
+def test_wrong_input_shapes_are_input_errors(net):
+    with pytest.raises(InputError, match="multiples of 4"):
+        net.location(torch.zeros(1, 1, 30, 30))
+    with pytest.raises(InputError, match=r"\(B, 1, H, W\)"):
+        net.rotation(torch.zeros(1, 32, 32))
+
+
+def test_checkpoint_round_trip_and_errors(net, tmp_path):
+    path = radnet.save(net, tmp_path / "net.ckpt")
+    loaded = radnet.load(path)
+    assert loaded.config == SMALL
+    x = _blobs(32, 5)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.location(x), net.location(x))
+    (tmp_path / "corrupt.ckpt").write_bytes(b"not a checkpoint at all")
+    with pytest.raises(InputError, match="cannot be read"):
+        radnet.load(tmp_path / "corrupt.ckpt")
+    with pytest.raises(InputError, match="does not exist"):
+        radnet.load(tmp_path / "missing.ckpt")
+    state = torch.load(path, weights_only=True)
+    state["radnet"]["config"]["location_widths"] = [2, 4, 8]
+    with pytest.raises(InputError, match="do not match its architecture"):
+        radnet.load(state)
+    with pytest.raises(InputError, match="not a Rad-Net checkpoint"):
+        radnet.load({"state_dict": {}})
+    with pytest.raises(InputError, match="version"):
+        radnet.load({"radnet": {"version": 99, "config": {}}, "state_dict": {}})

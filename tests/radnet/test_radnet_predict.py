@@ -1,0 +1,65 @@
+"""predict(): NaN fill rule, masking, NMS, world-frame pixel conversion and its errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import radnet
+from configs import InputError
+from radnet import PredictConfig, RadNet, RadNetConfig
+from radnet.inference import extract_patches, fill_heightmap, nms_peaks
+
+
+@pytest.fixture(scope="module")
+def net() -> RadNet:
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        return RadNet(RadNetConfig(location_widths=(2, 2), rotation_widths=(1, 1, 1, 1), patch_px=16)).eval()
+
+
+def test_fill_rule():
+    h = np.array([[np.nan, -0.01], [0.1, 2.0]], dtype=np.float32)
+    np.testing.assert_allclose(fill_heightmap(h, 0.35), [[0.0, 0.0], [0.1, 0.35]], rtol=1e-6)
+    assert np.isnan(h[0, 0])  # the input is not modified
+
+
+def test_nms_keeps_separated_peaks():
+    score = np.full((10, 10), -np.inf)
+    score[2, 2], score[2, 3], score[7, 7] = 0.9, 0.8, 0.5
+    assert nms_peaks(score, 3, radius_px=2) == [(2, 2), (7, 7)]
+
+
+def test_extract_patches_centres_and_pads():
+    h = torch.arange(36, dtype=torch.float32).reshape(1, 1, 6, 6)
+    p = extract_patches(h, torch.tensor([[0, 2, 3], [0, 0, 0]]), 3)
+    assert p.shape == (2, 1, 3, 3)
+    assert p[0, 0, 1, 1] == h[0, 0, 2, 3]
+    assert p[1, 0, 0, 0] == 0 and p[1, 0, 1, 1] == h[0, 0, 0, 0]
+
+
+def test_predict_returns_world_grasps_on_objects_only(net):
+    h = np.zeros((32, 32), dtype=np.float32)
+    h[8:12, 20:24] = 0.08  # one block; everything else is table or unseen
+    h[0:4, 0:4] = np.nan
+    grasps = radnet.predict(net, h, 0.01, k=4, config=PredictConfig(nms_radius_px=1), centre_xy=(0.5, -0.25))
+    assert 1 <= len(grasps) <= 4
+    for g in grasps:
+        u = (g.x - 0.5) / 0.01 + 16 - 0.5
+        v = -(g.y + 0.25) / 0.01 + 16 - 0.5
+        assert 20 <= round(u) < 24 and 8 <= round(v) < 12  # only object pixels
+        assert 0.0 <= g.confidence <= 1.0
+        assert 0.0 <= g.theta < math.pi
+        assert g.z == pytest.approx(0.08 - 0.02)
+    assert [g.confidence for g in grasps] == sorted((g.confidence for g in grasps), reverse=True)
+    assert radnet.predict(net, np.full((32, 32), np.nan, dtype=np.float32), 0.01) == []
+
+
+def test_predict_errors(net):
+    with pytest.raises(InputError, match="square"):
+        radnet.predict(net, np.zeros((32, 16), dtype=np.float32), 0.01)
+    with pytest.raises(InputError, match="multiple of 2"):
+        radnet.predict(net, np.zeros((31, 31), dtype=np.float32), 0.01)

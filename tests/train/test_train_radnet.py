@@ -1,0 +1,127 @@
+"""Training on the fixture dataset learns; the dataset reader, label transforms and CLI commands."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from radnet_fixture import write_fixture_dataset
+
+import configs
+from configs import InputError
+from evonerf.cli import main
+from evonerf.config import Config
+from train import augment, targets
+from train.dataset import read_index
+
+TINY = {
+    "radnet": {"location_widths": [2, 4, 8], "rotation_widths": [1, 2, 2, 2], "patch_px": 16},
+    "train": {"epochs": 8, "location_batch_size": 8, "rotation_batch_size": 256, "lr": 5e-3, "n_pictures": 2},
+}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_fixture_dataset(tmp_path_factory.mktemp("data"), n_train=32, n_val=16, seed=0)
+
+
+def test_training_beats_random_pixels(dataset, tmp_path):
+    from train.fit import fit
+
+    config = configs.from_dict(Config, TINY)
+    result = fit(config, dataset, tmp_path, preset="test", progress=False)
+    val = result["val"]
+    assert val["top1_location_quality"] > 0.8  # the location net finds graspable pixels
+    assert val["top1_quality"] > val["top1_quality_random"] + 0.15
+    assert (tmp_path / "checkpoints" / "best.ckpt").is_file() and (tmp_path / "checkpoints" / "last.ckpt").is_file()
+    assert json.loads((tmp_path / "metrics.json").read_text())["val"]["top1_quality"] == val["top1_quality"]
+    assert len(list(tmp_path.glob("val_*.png"))) == 2
+    assert list((tmp_path / "logs" / "csv").rglob("metrics.csv"))
+    assert list((tmp_path / "logs" / "tensorboard").rglob("events.*"))
+
+
+def test_cli_train_then_predict(dataset, tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["train", "--data", str(dataset), "--out", str(run), "--no-progress", "--train.epochs", "1"]
+    argv += [
+        "--radnet.location-widths",
+        "[2, 2]",
+        "--radnet.rotation-widths",
+        "[1, 1, 1, 1]",
+        "--radnet.patch-px",
+        "16",
+    ]
+    assert main(argv) == 0
+    saved = configs.load_preset(run / "config.yaml")
+    assert saved["train"]["epochs"] == 1 and saved["train"]["lr_decay"] == 0.994  # radnet.yaml applied
+    heightmap = np.load(dataset / "scenes" / "000040.npz")["heightmap_nerf"]
+    np.save(tmp_path / "h.npy", heightmap)
+    out = tmp_path / "pred"
+    argv = ["predict", "--checkpoint", str(run / "checkpoints" / "last.ckpt"), "--heightmap", str(tmp_path / "h.npy")]
+    assert main([*argv, "--out", str(out), "--heightmap.metres-per-px", "0.006", "-k", "3"]) == 0
+    grasps = json.loads((out / "grasps.json").read_text())
+    assert 1 <= len(grasps) <= 3 and all(0 <= g["confidence"] <= 1 for g in grasps)
+    assert (out / "predict.png").is_file()
+    np.save(tmp_path / "bad.npy", np.zeros((10, 12), dtype=np.float32))
+    assert (
+        main(
+            [
+                "predict",
+                "--checkpoint",
+                str(run / "checkpoints" / "last.ckpt"),
+                "--heightmap",
+                str(tmp_path / "bad.npy"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
+    (tmp_path / "corrupt.ckpt").write_bytes(b"junk")
+    assert main([*argv[:2], str(tmp_path / "corrupt.ckpt"), *argv[3:], "--out", str(out)]) == 2
+    assert "cannot be read" in capsys.readouterr().err
+
+
+def test_empty_and_broken_datasets_are_clear_errors(tmp_path, dataset):
+    with pytest.raises(InputError, match="has no dataset.yaml"):
+        read_index(tmp_path)
+    (tmp_path / "dataset.yaml").write_text("version: 1\n")
+    (tmp_path / "index.jsonl").write_text("")
+    with pytest.raises(InputError, match="no complete scenes"):
+        read_index(tmp_path)
+    (tmp_path / "index.jsonl").write_text('{"id": "1", "status": "failed"}\n{"id": "2", "split": "tr')
+    with pytest.raises(InputError, match="no complete scenes"):
+        read_index(tmp_path)  # a failed scene and a torn last line
+    with pytest.raises(InputError, match="split 'nope'"):
+        read_index(dataset, "nope")
+
+
+def test_affine_moves_labels_with_the_image():
+    h = np.zeros((32, 32), dtype=np.float32)
+    h[10, 20] = 1.0
+    grasps = np.array([[20, 10, 0.3, 0.05, 0.04]], dtype=np.float32)
+    M = 0.9 * np.array([[1.0, math.tan(math.radians(5))], [0.0, 1.0]])
+    t = np.array([2.0, -3.0])
+    warped = augment.warp_heightmap(h, M, t, order=1)
+    moved, inside = augment.warp_grasps(grasps, M, t, h.shape)
+    v, u = np.unravel_index(np.argmax(warped), warped.shape)
+    assert inside[0] and abs(moved[0, 0] - u) <= 0.5 and abs(moved[0, 1] - v) <= 0.5
+    d = M @ np.array([math.cos(0.3), -math.sin(0.3)])  # the closing direction in pixel axes
+    assert moved[0, 2] == pytest.approx(math.atan2(-d[1], d[0]) % math.pi, abs=1e-5)
+    # pure scale keeps angles
+    same, _ = augment.warp_grasps(grasps, 0.8 * np.eye(2), np.zeros(2), h.shape)
+    assert same[0, 2] == pytest.approx(0.3, abs=1e-6) and same[0, 4] == pytest.approx(0.032, abs=1e-6)
+
+
+def test_targets_take_the_best_label():
+    grasps = np.array([[3, 4, 0.0, 0, 0], [3, 4, math.pi / 2, 0, 0], [3, 4, 0.01, 0, 0]], dtype=np.float32)
+    quality = np.array([0.2, 0.9, 0.6], dtype=np.float32)
+    loc = targets.location_target(grasps, quality, (8, 8))
+    assert loc[4, 3] == pytest.approx(0.9) and (loc < 0).sum() == 63
+    pixels, rot = targets.rotation_targets(grasps, quality, (8, 8), 8)
+    assert pixels.tolist() == [[4, 3]]
+    assert rot[0].tolist() == pytest.approx([0.6, -1, -1, -1, 0.9, -1, -1, -1])
+    table = targets.match_map(grasps, quality, (8, 8), 8, radius_px=1)
+    assert table[4, 4, 4] == pytest.approx(0.9) and table[6, 3, 4] == 0.0
