@@ -29,6 +29,10 @@ class SimGripperConfig:
     finger_friction: float = 1.0
     """lateral friction of the finger pads; bullet multiplies the two bodies' values — 1.0, so finger-object μ is
     the object's"""
+    finger_spinning_friction_m: float = 0.0033
+    """torsional friction of the pads about the contact normal, metres; bullet multiplies it by the object's μ —
+    2/3 × 5 mm, so the torque limit is the labels' soft-finger 2/3 μ r f_n (grasps.soft_contact_radius_m); without
+    it a box gripped above its centre swings out of the jaws (8 of 30 centre grasps failed, 0 of 30 with it)"""
     hand_force_n: float = 300.0
     """largest force of the constraint that moves the hand kinematically, newtons — 300 N, VGN's btsim"""
 

@@ -89,7 +89,12 @@ class Gripper:
         position, quaternion = matrix_to_pose(T_world_park)
         self.uid = client.loadURDF(str(urdf_path), position, quaternion, useFixedBase=False)
         for link in (-1, *_FINGERS):
-            client.changeDynamics(self.uid, link, lateralFriction=config.finger_friction)
+            client.changeDynamics(
+                self.uid,
+                link,
+                lateralFriction=config.finger_friction,
+                spinningFriction=config.finger_spinning_friction_m,
+            )
         self.constraint = client.createConstraint(
             self.uid, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position, childFrameOrientation=quaternion
         )

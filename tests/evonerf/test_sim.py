@@ -72,6 +72,22 @@ def test_grasp_beside_box_closes_on_air_and_leaves_it(config):
         np.testing.assert_allclose(after[:3, 3], before[:3, 3], atol=1e-3)
 
 
+def test_box_grasps_hold_anywhere_on_the_table(config):
+    """Centre grasps lift and beside grasps miss for boxes at random poses and random pad heights."""
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        x, y = rng.uniform(-0.2, 0.2, size=2)
+        yaw, z = rng.uniform(-math.pi, math.pi), rng.uniform(0.05, 0.07)
+        scene = Scene([SceneObject(1, "box", _box(), _pose(x, y, yaw))])
+        for turn in (0.0, math.pi / 2):
+            theta = (yaw + turn) % math.pi
+            with World.from_scene(scene, config) as world:
+                assert world.execute_grasp(TopDownGrasp(x, y, z, theta, 0.04, 1.0)).success
+            beside = TopDownGrasp(x + 0.06 * math.cos(theta), y + 0.06 * math.sin(theta), z, theta, 0.04, 1.0)
+            with World.from_scene(scene, config) as world:
+                assert world.execute_grasp(beside).reason == "nothing_between_fingers"
+
+
 def test_grasp_onto_box_top_is_a_collision(config):
     """A grasp turned 45° needs 5.7 cm across the box's diagonal, more than the 5 cm stroke: a finger lands on it."""
     with World.from_scene(_box_scene(), config) as world:
@@ -146,9 +162,9 @@ def test_convex_mesh_needs_no_vhacd(tmp_path, monkeypatch):
 
 
 def _tipping_grasp() -> TopDownGrasp:
-    """Pads 5 mm below the box's top edge: too little grip, the lift tips the box over."""
+    """Pads centred 2 mm below the box's top edge (12 mm of pad on it): the lift tips the box over."""
     grasp = _box_grasp()
-    return TopDownGrasp(grasp.x, grasp.y, BOX_SIZE[2] - 0.005, grasp.theta, grasp.width, 1.0)
+    return TopDownGrasp(grasp.x, grasp.y, BOX_SIZE[2] - 0.002, grasp.theta, grasp.width, 1.0)
 
 
 def test_knocked_over_object_stays_where_physics_leaves_it(config):
