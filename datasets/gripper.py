@@ -1,8 +1,9 @@
-"""A parallel-jaw gripper as three boxes (palm and two fingers): its mesh and its collisions.
+"""A parallel-jaw gripper as three boxes (palm and two fingers): its mesh, its collisions, its closing pads.
 
 The grasp frame has x along the closing axis, z along the approach (the gripper moves along +z to
 reach the object) and y = z × x; its origin is the grasp centre, midway between the finger pads.
-The fingers' inner faces sit at x = ±width/2; their pads are centred on z = 0.
+The fingers' inner faces sit at x = ±width/2; their pads are centred on z = 0. `close_jaws` finds
+where the flat pads, probed by a grid of rays, first touch a mesh.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import trimesh
 
 from configs import InputError
 
-__all__ = ["GripperConfig", "Gripper"]
+__all__ = ["GripperConfig", "Gripper", "Contacts", "close_jaws"]
 
 
 @dataclass
@@ -188,3 +189,69 @@ class Gripper:
                 if fcl.collide(shapes[b], obstacle, request, fcl.CollisionResult()) > 0:
                     hit[n] = True
         return hit
+
+
+@dataclass
+class Contacts:
+    """Where closing jaws touch a mesh: jaw 0 moves along +axis, jaw 1 along −axis, P probes per pad."""
+
+    valid: np.ndarray
+    """(N,) bool: both jaws touched the outside of the mesh within the opening, no pad started inside it"""
+    points: np.ndarray
+    """(N, 2, P, 3) where each pad probe meets the mesh, metres (NaN where it does not)"""
+    normals: np.ndarray
+    """(N, 2, P, 3) outward surface normals there (NaN where no hit)"""
+    touching: np.ndarray
+    """(N, 2, P) bool: the probe touches, within the pad compliance of its jaw's first touch"""
+    widths: np.ndarray
+    """(N,) jaw opening at first touch on both sides, metres (NaN where invalid)"""
+    travel: np.ndarray
+    """(N, 2) distance each jaw moved before its first touch, metres (inf where it touched nothing)"""
+
+
+def close_jaws(
+    mesh: trimesh.Trimesh,
+    centers: np.ndarray,
+    axes: np.ndarray,
+    approaches: np.ndarray,
+    openings: np.ndarray,
+    gripper: GripperConfig,
+) -> Contacts:
+    """Close two flat pads that start `openings` apart onto `mesh`, by batched ray casts from pad probes.
+
+    Each jaw stops at its first touch; its probes within `pad_compliance_m` of that touch are contacts.
+    A jaw whose probe starts inside the material (its first hit is an exit) or that meets nothing is invalid.
+
+    Args:
+        mesh: watertight mesh, same frame as the grasps.
+        centers, axes, approaches: (N, 3) grasp centres, unit closing axes, unit approaches.
+        openings: (N,) jaw distance before closing, metres.
+        gripper: pad size, probes and compliance.
+    """
+    n = len(centers)
+    offsets = Gripper(gripper).pad_offsets()  # (P, 2)
+    p = len(offsets)
+    ys = np.cross(approaches, axes)
+    pad = offsets[None, :, 0, None] * ys[:, None, :] + offsets[None, :, 1, None] * approaches[:, None, :]  # (N, P, 3)
+    half = (openings / 2)[:, None, None]
+    origins = np.stack(
+        [centers[:, None] - axes[:, None] * half + pad, centers[:, None] + axes[:, None] * half + pad], axis=1
+    )  # (N, 2, P, 3)
+    directions = np.broadcast_to(np.stack([axes, -axes], axis=1)[:, :, None, :], origins.shape)
+    flat_o, flat_d = origins.reshape(-1, 3), np.ascontiguousarray(directions).reshape(-1, 3)
+    tri, ray, loc = mesh.ray.intersects_id(flat_o, flat_d, multiple_hits=False, return_locations=True)
+    t = np.full(len(flat_o), np.inf)
+    normals = np.full((len(flat_o), 3), np.nan)
+    t[ray] = np.einsum("ij,ij->i", loc - flat_o[ray], flat_d[ray])
+    normals[ray] = mesh.face_normals[tri]
+    t = t.reshape(n, 2, p)
+    normals = normals.reshape(n, 2, p, 3)
+    within = t <= openings[:, None, None]
+    exiting = within & (np.einsum("njpi,njpi->njp", np.nan_to_num(normals), directions) >= 0)
+    t_first = np.where(within, t, np.inf).min(axis=2)  # (N, 2)
+    valid = np.isfinite(t_first).all(axis=1) & ~exiting.any(axis=(1, 2))
+    valid &= t_first.sum(axis=1) <= openings
+    touching = within & (t <= t_first[..., None] + gripper.pad_compliance_m) & valid[:, None, None]
+    points = origins + directions * np.where(touching, t, np.nan)[..., None]
+    widths = np.where(valid, openings - t_first.sum(axis=1), np.nan)
+    return Contacts(valid, points, normals, touching, widths, t_first)

@@ -21,10 +21,9 @@ from datasets.grasps import (
     ParallelJawGrasp,
     check_config,
     check_mesh,
-    close_jaws,
     rotate_about,
 )
-from datasets.gripper import Gripper
+from datasets.gripper import Gripper, close_jaws
 
 __all__ = [
     "object_mass",

@@ -12,8 +12,8 @@ import pytest
 import trimesh
 
 from configs import InputError
-from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, close_jaws, sample_antipodal
-from datasets.gripper import Gripper, GripperConfig
+from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, sample_antipodal
+from datasets.gripper import Gripper, GripperConfig, close_jaws
 from datasets.labels import (
     ObjectLabels,
     PoseLabels,
