@@ -48,11 +48,11 @@ class GraspConfig:
     """approaches are drawn within ± this about the closing axis from the most top-down one, radians —
     our choice (π gives every approach around the axis)"""
     friction_coefficient: float = 0.5
-    """Coulomb friction coefficient μ — 0.5, Dex-Net 2.0 (Evo-NeRF B's robust wrench resistance [2])"""
+    """Coulomb friction coefficient μ — 0.5, our choice for silicone pads on glass (Evo-NeRF B names none)"""
     n_cone_edges: int = 8
-    """edges of the linearised friction cone — 8, Dex-Net 2.0"""
+    """edges of the linearised friction cone — 8, as in Dex-Net's quality configs (Evo-NeRF B's [2])"""
     soft_fingers: bool = True
-    """model torsional friction about each contact normal (soft-finger contacts) — Dex-Net 2.0"""
+    """model torsional friction about each contact normal (soft-finger contacts) — as Dex-Net does"""
     soft_contact_radius_m: float = 0.005
     """radius of the finger pad contact patch; torsion limit = 2/3 μ r f_n — 5 mm, our choice"""
     density_kg_m3: float = 2500.0
@@ -62,7 +62,7 @@ class GraspConfig:
     finger_force_limit_n: float = 20.0
     """largest normal force per finger, newtons — 20 N, the ABB YuMi smart gripper's grip force"""
     wrench_tolerance: float = 1e-3
-    """residual (relative to the object's weight) below which a wrench counts as resisted — Dex-Net's 1e-3"""
+    """residual (relative to the object's weight) below which a wrench counts as resisted — 1e-3, our choice"""
     n_robust_samples: int = 10
     """perturbed grasp poses averaged into the success probability — 10, Evo-NeRF B"""
     sigma_translation_m: float = 0.003
