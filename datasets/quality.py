@@ -65,19 +65,31 @@ def wrench_basis(points: np.ndarray, normals: np.ndarray, com: np.ndarray, confi
     inward = -np.asarray(normals, dtype=np.float64)
     helper = np.zeros_like(inward)
     helper[np.arange(len(inward)), np.argmin(np.abs(inward), axis=1)] = 1.0
-    t1 = np.cross(inward, helper)
+    t1 = _cross(inward, helper)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(inward, t1)
+    t2 = _cross(inward, t1)
+    r = np.asarray(points, dtype=np.float64) - com
     phi = 2 * math.pi * np.arange(config.n_cone_edges) / config.n_cone_edges
-    forces = inward[:, None, :] + mu * (np.cos(phi)[:, None] * t1[:, None, :] + np.sin(phi)[:, None] * t2[:, None, :])
-    if config.soft_fingers:
-        forces = np.concatenate([forces, inward[:, None, :], inward[:, None, :]], axis=1)
-    torques = np.cross(np.asarray(points - com)[:, None, :], forces)
+    c, s = mu * np.cos(phi), mu * np.sin(phi)
+    # Linear in the edge direction: r × (n + c t1 + s t2) = r × n + c (r × t1) + s (r × t2).
+    n_torque, t1_torque, t2_torque = _cross(r, inward), _cross(r, t1), _cross(r, t2)
+    forces = inward[:, :, None] + c * t1[:, :, None] + s * t2[:, :, None]  # (M, 3, K)
+    torques = n_torque[:, :, None] + c * t1_torque[:, :, None] + s * t2_torque[:, :, None]
     if config.soft_fingers:
         gamma = 2.0 / 3.0 * mu * config.soft_contact_radius_m
-        torques[:, -2, :] += gamma * inward
-        torques[:, -1, :] -= gamma * inward
-    return np.concatenate([forces, torques], axis=2).swapaxes(1, 2)
+        twist = np.stack([n_torque + gamma * inward, n_torque - gamma * inward], axis=2)
+        forces = np.concatenate([forces, np.repeat(inward[:, :, None], 2, axis=2)], axis=2)
+        torques = np.concatenate([torques, twist], axis=2)
+    return np.concatenate([forces, torques], axis=1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (M, 3) arrays (np.cross is slow on many short rows)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 def resists(
