@@ -30,6 +30,7 @@ __all__ = [
     "convex_decomposition",
     "read_parts",
     "shrinkwrap",
+    "redirect_c_stdout",
 ]
 
 log = logging.getLogger(__name__)
@@ -93,8 +94,8 @@ def mesh_key(mesh: trimesh.Trimesh, settings: dict) -> str:
 
 
 @contextlib.contextmanager
-def _stdout_to_log(path: Path):
-    """Send what C code writes to file descriptor 1 (V-HACD's progress) into `path`, not the terminal."""
+def redirect_c_stdout(path: Path | str):
+    """Send what C code writes to file descriptor 1 (V-HACD's progress, pybullet's banner) into `path`."""
     sys.stdout.flush()
     saved = os.dup(1)
     with open(path, "ab") as sink:
@@ -211,7 +212,7 @@ def convex_decomposition(
             tmp_in = Path(tmp) / "mesh.obj"
             tmp_in.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False))
             log.info("V-HACD of %s (%d faces) at resolution %d", name, len(mesh.faces), resolution)
-            with _stdout_to_log(Path(tmp) / "stdout.txt"):
+            with redirect_c_stdout(Path(tmp) / "stdout.txt"):
                 pybullet.vhacd(
                     str(tmp_in),
                     str(tmp_out),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass
 from typing import Literal
 
@@ -22,7 +23,7 @@ from datasets.gripper import GripperConfig
 from datasets.scene import Scene
 from evonerf.sim.body import Body
 from evonerf.sim.config import SimConfig
-from evonerf.sim.decomposition import default_cache_dir
+from evonerf.sim.decomposition import default_cache_dir, redirect_c_stdout
 from evonerf.sim.gripper import Gripper, write_gripper_urdf
 from radnet.heightmap import TopDownGrasp
 
@@ -74,7 +75,8 @@ class World:
         geometry = gripper or GripperConfig()
         if not config.timestep_s > 0 or not config.waypoint_step_m > 0 or not config.approach_speed_m_s > 0:
             raise ConfigError("sim.timestep_s, sim.waypoint_step_m and sim.approach_speed_m_s must be positive")
-        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        with redirect_c_stdout(os.devnull):  # pybullet prints "argv[0]=" to stdout on connecting
+            self.client = BulletClient(connection_mode=pybullet.DIRECT)
         self.client.setPhysicsEngineParameter(
             fixedTimeStep=config.timestep_s, numSolverIterations=config.solver_iterations
         )
