@@ -1,11 +1,15 @@
 """Speed of grasp labelling: robust wrench resistance evaluations per second and one object's labels.
 
 Prints one JSON object. `robust_evals_per_s` counts grasps scored with `n_robust_samples` (10)
-perturbations each, batched as `label_object` runs them; `robust_evals_per_s_single` calls
+perturbations each, batched as `label_object` runs them (`robust_evals_per_cpu_s`: the same per second
+of this process's CPU time, the figure to read on a busy machine; the code is single-threaded);
+`robust_evals_per_s_single` calls
 `robust_wrench_resistance` one grasp at a time. `seconds_label_object` labels one procedural
 object on 10 stable poses × 1000 grasps (the Evo-NeRF B numbers, the config defaults).
 
-    .venv/bin/python bench/grasps.py [--kind wineglass] [--seed 0]
+    .venv/bin/python -P bench/grasps.py [--kind wineglass] [--seed 0]
+
+(-P keeps bench/ off the import path, where bench/radnet.py would shadow the radnet package.)
 """
 
 from __future__ import annotations
@@ -41,9 +45,9 @@ def main() -> None:
     gravity = poses[0][:3, :3].T @ np.array([0.0, 0.0, -1.0])
 
     robust_wrench_resistance_batch(mesh, grasps[:20], rng, config, gravity)  # warm caches (embree scene)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     quality = robust_wrench_resistance_batch(mesh, grasps, rng, config, gravity)
-    seconds_batch = time.perf_counter() - start
+    seconds_batch, cpu_batch = time.perf_counter() - start, time.process_time() - cpu_start
 
     n_single = 100
     start = time.perf_counter()
@@ -51,9 +55,9 @@ def main() -> None:
         robust_wrench_resistance(mesh, grasps.grasp(i), rng, config, gravity)
     seconds_single = time.perf_counter() - start
 
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     labels = label_object(mesh, rng, config)
-    seconds_label = time.perf_counter() - start
+    seconds_label, cpu_label = time.perf_counter() - start, time.process_time() - cpu_start
 
     scene = compose_scene(SceneConfig(), np.random.default_rng(args.seed), n_objects=3)
     scene_labels = [label_object(o.mesh, rng, config, pose_indices=[o.stable_pose]) for o in scene.objects]
@@ -67,9 +71,11 @@ def main() -> None:
                 "kind": args.kind,
                 "n_robust_samples": config.n_robust_samples,
                 "robust_evals_per_s": round(len(grasps) / seconds_batch, 1),
+                "robust_evals_per_cpu_s": round(len(grasps) / cpu_batch, 1),
                 "robust_evals_per_s_single": round(n_single / seconds_single, 1),
                 "seconds_sample_1000_grasps": round(seconds_sample, 3),
                 "seconds_label_object": round(seconds_label, 2),
+                "cpu_seconds_label_object": round(cpu_label, 2),
                 "label_object_grasps": len(labels),
                 "label_object_poses": len(labels.poses),
                 "mean_quality": round(float(quality.mean()), 4),
