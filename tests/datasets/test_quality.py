@@ -91,7 +91,7 @@ def test_sphere_grasp_resists_only_when_antipodal(offset_m, expected, config):
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=r)
     half = math.sqrt(r**2 - offset_m**2)
     grasp = ParallelJawGrasp(np.array([0.0, offset_m, 0.0]), X, DOWN, 2 * half)
-    assert math.degrees(math.asin(offset_m / r)) > 26.6 or expected
+    assert expected == (math.asin(offset_m / r) < math.atan(config.friction_coefficient))  # the known answer
     assert wrench_resistance(sphere, grasp, point_fingers) is expected
 
 
