@@ -8,3 +8,10 @@ render:
 radnet:                       # half the default widths so one 128×128 inference takes ≲ 50 ms on 2 cores
   location_widths: [4, 8, 16, 32]
   rotation_widths: [4, 8, 8, 16]
+nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160×90 scene in about a minute
+  grid_resolution: 64
+  rays_per_batch: 1024
+  max_samples_per_batch: 32768
+  tv_points: 4096
+  render_chunk_rays: 4096
+  steps: 1000

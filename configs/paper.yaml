@@ -12,3 +12,9 @@ grasps:                       # Evo-NeRF B (the dataclass defaults; written out 
   n_robust_samples: 10
   sigma_translation_m: 0.003
   sigma_rotation_rad: 0.003
+nerf:                         # Instant-NGP / Evo-NeRF A.1, A.3 (the dataclass defaults; written out for reference)
+  grid_resolution: 128
+  rays_per_batch: 4096
+  max_samples_per_batch: 262144
+  tv_points: 256000
+  render_chunk_rays: 8192

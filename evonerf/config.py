@@ -12,6 +12,7 @@ from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
+from evonerf.nerf.config import NeRFConfig
 from evonerf.sim.config import SimConfig
 from radnet.config import PredictConfig, RadNetConfig
 from radnet.heightmap import HeightmapConfig
@@ -37,3 +38,4 @@ class Config:
     predict: PredictConfig = field(default_factory=PredictConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    nerf: NeRFConfig = field(default_factory=NeRFConfig)

@@ -1,0 +1,102 @@
+"""The `nerf` config section: every number of the NeRF engine, with the paper's value as default.
+
+Kept free of heavy imports so `evonerf.config` loads fast; the engine modules import it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["NeRFConfig"]
+
+
+@dataclass
+class NeRFConfig:
+    """Instant-NGP as Evo-NeRF A.1/A.3 changed it; CPU-sized values live in `configs/cpu.yaml`."""
+
+    num_levels: int = 16
+    """hash-grid levels — 16, Instant-NGP default (Evo-NeRF A.1 keeps it)"""
+    features_per_level: int = 2
+    """features per level — 2, Instant-NGP default"""
+    log2_table_size: int = 17
+    """log2 of hash-table entries per level — 2^17, Evo-NeRF A.1 (Instant-NGP uses 2^19)"""
+    base_resolution: int = 16
+    """coarsest grid resolution — 16, Instant-NGP default"""
+    finest_resolution: int = 2048
+    """finest grid resolution over the scene box — 2048, Instant-NGP's NeRF default"""
+    density_hidden: int = 16
+    """hidden neurons of the density MLP — 16, Evo-NeRF A.1 (Instant-NGP uses 64)"""
+    geo_features: int = 15
+    """density-MLP outputs passed to the colour MLP besides log-density — 15, Instant-NGP"""
+    color_hidden: int = 64
+    """hidden neurons of each of the colour MLP's 2 layers — 64, Instant-NGP"""
+    color_layers: int = 2
+    """hidden layers of the colour MLP — 2, Instant-NGP"""
+    sh_degree: int = 4
+    """spherical-harmonics degree of the view-direction encoding (16 coefficients) — 4, Instant-NGP"""
+    aabb_size_m: float = 2.0
+    """side of the cubic scene box, metres — 2 m with scene scale 1.0, Evo-NeRF A.1"""
+    aabb_centre_z_m: float = 0.0
+    """world z of the scene-box centre, metres — our choice: centred on the work surface"""
+    near_m: float = 0.0
+    """near distance of ray marching, metres — 0, Evo-NeRF A.1"""
+    cone_angle: float = 0.04
+    """step growth with distance (Instant-NGP cone_angle_constant) — 0.04, Evo-NeRF A.3"""
+    marching_steps: int = 1024
+    """the smallest step is sqrt(3)·box/this — 1024, Instant-NGP's NERF_STEPS"""
+    max_step_m: float = 0.05
+    """largest ray-marching step, metres — our choice (Instant-NGP caps it at 256× the smallest)"""
+    grid_resolution: int = 128
+    """occupancy-grid cells per side — 128, Instant-NGP"""
+    grid_decay: float = 0.95
+    """decay of the occupancy grid's running max per update — 0.95, Instant-NGP"""
+    grid_threshold: float = 0.01
+    """a cell is occupied above min(this, mean) optical thickness — 0.01, Instant-NGP"""
+    grid_update_every: int = 16
+    """steps between occupancy-grid updates — 16, Instant-NGP"""
+    grid_warmup_steps: int = 256
+    """steps during which every update evaluates all cells — 256, Instant-NGP"""
+    grid_sample_fraction: float = 0.25
+    """after warm-up, an update evaluates this fraction of cells uniformly and as many occupied — 1/4, Instant-NGP"""
+    lr: float = 0.02
+    """Adam learning rate of hash table and MLPs — 0.02, Evo-NeRF A.1 (Instant-NGP uses 0.01)"""
+    adam_beta1: float = 0.9
+    """Adam beta1 — 0.9, Instant-NGP"""
+    adam_beta2: float = 0.99
+    """Adam beta2 — 0.99, Instant-NGP"""
+    adam_eps: float = 1e-15
+    """Adam epsilon — 1e-15, Instant-NGP"""
+    camera_lr: float = 1e-3
+    """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice (Instant-NGP's 1e-3 order)"""
+    camera_update_every: int = 1
+    """steps between extrinsic-refinement updates — 1, Evo-NeRF A.1 (every step)"""
+    refine_cameras: bool = True
+    """optimise each frame's extrinsics while training — on, Evo-NeRF A.1"""
+    rays_per_batch: int = 4096
+    """rays per training step — 4096, our choice for a GPU (Instant-NGP targets 2^18 samples)"""
+    max_samples_per_batch: int = 262144
+    """cap on ray samples per step; rays are dropped beyond it — 2^18, Instant-NGP's target batch"""
+    huber_delta: float = 0.1
+    """threshold of the Huber photometric loss, colour units — our choice"""
+    random_background: bool = True
+    """composite a random background colour behind each training ray — on, Instant-NGP"""
+    tv_points: int = 256000
+    """TV-regularisation points per step — 256000, Evo-NeRF A.3"""
+    tv_min_density: float = 0.01
+    """TV points are rejection-sampled where local density is at least this, 1/m — 0.01, Evo-NeRF A.3"""
+    tv_radius_m: float = 0.0003
+    """distance of each TV point's neighbour, metres — 0.3 mm, Evo-NeRF A.3"""
+    tv_weight: float = 15.0
+    """TV loss scale λ_TV·N (the loss is this / N times the summed differences) — 15/N, Evo-NeRF A.3"""
+    depth_transmittance: float = 0.9
+    """depth is where transmittance first falls below this — 0.9, Evo-NeRF C.1"""
+    depth_max_height_m: float = 0.35
+    """density more than this above the work surface is ignored for depth, metres — 0.35 m, Evo-NeRF C.1"""
+    render_chunk_rays: int = 8192
+    """rays per chunk when rendering whole images — our choice (memory bound only)"""
+    early_stop_transmittance: float = 1e-4
+    """rendering stops marching a ray once its transmittance is below this — 1e-4, Instant-NGP/nerfacc"""
+    steps: int = 5000
+    """training steps of `evonerf nerf fit` — our choice (Evo-NeRF B's dataset NeRFs use 1000)"""
+    holdout_every: int = 8
+    """every this-th frame is held out for evaluation by `evonerf nerf fit` — our choice (LLFF-style 1/8)"""

@@ -1,0 +1,45 @@
+"""Training losses: Huber photometric loss and Evo-NeRF A.3's total-variation regulariser on density."""
+
+from __future__ import annotations
+
+import torch
+
+from evonerf.nerf.occupancy import OccupancyGrid
+
+__all__ = ["huber", "sample_tv_points", "tv_loss"]
+
+
+def huber(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tensor:
+    """Mean Huber loss of colours (R, 3)."""
+    return torch.nn.functional.huber_loss(pred, target, delta=delta)
+
+
+def sample_tv_points(
+    grid: OccupancyGrid, n_points: int, min_density: float, radius_m: float, generator: torch.Generator
+) -> torch.Tensor | None:
+    """TV sample pairs: points where the local density is at least `min_density`, and a neighbour of each.
+
+    Rejection sampling of uniform points against the occupancy grid's stored density is the same as
+    drawing cells uniformly among the accepted ones and a uniform position inside; each neighbour is
+    `radius_m` away in a uniformly random direction (Evo-NeRF A.3).
+
+    Returns:
+        (2N, 3) world points, the N points then their N neighbours; None if no cell qualifies.
+    """
+    cells = grid.density_at_least(min_density)
+    if n_points <= 0 or cells.numel() == 0:
+        return None
+    device = grid.values.device
+    pick = cells[torch.randint(0, cells.numel(), (n_points,), generator=generator, device=device)]
+    g = grid.resolution
+    ijk = torch.stack([pick // (g * g), (pick // g) % g, pick % g], -1).float()
+    points = (ijk + torch.rand(n_points, 3, generator=generator, device=device)) * grid.cell_size + grid.box_lo
+    direction = torch.randn(n_points, 3, generator=generator, device=device)
+    direction = direction / direction.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+    return torch.cat([points, points + radius_m * direction])
+
+
+def tv_loss(sigmas: torch.Tensor, weight: float) -> torch.Tensor:
+    """weight / N · Σ |σ(p) − σ(p')| over the N pairs of (2N,) densities from `sample_tv_points`."""
+    n = sigmas.shape[0] // 2
+    return (weight / max(n, 1)) * (sigmas[:n] - sigmas[n:]).abs().sum()

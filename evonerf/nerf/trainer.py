@@ -1,0 +1,328 @@
+"""The incremental NeRF trainer: frames can be added at any time, training runs in short bursts.
+
+`NeRFTrainer` owns the field, the occupancy grid, the optimisers and the frames. Each step samples
+rays from all frames, marches them through occupied cells, composites colour over a random
+background (Huber loss), adds Evo-NeRF A.3's TV term and refines every frame's extrinsics
+(Evo-NeRF A.1). Rendering marches in stages and stops rays whose transmittance is spent.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from configs import InputError
+from evonerf.camera import Camera
+from evonerf.nerf.config import NeRFConfig
+from evonerf.nerf.field import NeRFField, spherical_harmonics
+from evonerf.nerf.losses import huber, sample_tv_points, tv_loss
+from evonerf.nerf.occupancy import OccupancyGrid
+from evonerf.nerf.optim import FusedAdam
+from evonerf.nerf.render import (
+    accumulate_along_rays,
+    depth_at_transmittance,
+    step_boundaries,
+    transmittance_and_alpha,
+)
+from radnet.heightmap import HeightmapSpec
+
+__all__ = ["NeRFTrainer", "so3_exp"]
+
+log = logging.getLogger(__name__)
+
+_STAGE_STEPS = 32
+"""Marching steps evaluated per stage when rendering, between early-termination checks."""
+
+
+def so3_exp(w: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) of axis-angle vectors (..., 3)."""
+    zero = torch.zeros_like(w[..., 0])
+    skew = torch.stack(
+        [zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1
+    ).reshape(*w.shape[:-1], 3, 3)
+    return torch.linalg.matrix_exp(skew)
+
+
+class NeRFTrainer:
+    """Field + occupancy grid + optimisers + frames of one scene.
+
+    Args:
+        config: the `nerf` config section.
+        device: torch device ("cpu" or "cuda").
+        seed: seed of initialisation and of every random choice in training.
+    """
+
+    def __init__(self, config: NeRFConfig, device: str | torch.device = "cpu", seed: int = 0) -> None:
+        self.config = config
+        self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        init = torch.Generator().manual_seed(seed)
+        self.field = NeRFField(config, generator=init).to(self.device)
+        self.box_lo = self.field.box.lo.to(self.device)
+        self.dt_min = math.sqrt(3.0) * config.aabb_size_m / config.marching_steps
+        self.grid = OccupancyGrid(
+            self.box_lo,
+            config.aabb_size_m,
+            config.grid_resolution,
+            self.dt_min,
+            config.grid_decay,
+            config.grid_threshold,
+        ).to(self.device)
+        self.boundaries = step_boundaries(
+            config.near_m, 2.0 * math.sqrt(3.0) * config.aabb_size_m, config.cone_angle, self.dt_min, config.max_step_m
+        )
+        betas = (config.adam_beta1, config.adam_beta2)
+        self.optimizer = FusedAdam(self.field.parameters(), lr=config.lr, betas=betas, eps=config.adam_eps)
+        self.pose_deltas: list[nn.Parameter] = []
+        self.camera_optimizer = torch.optim.Adam([torch.zeros(0)], lr=config.camera_lr, betas=betas, eps=1e-8)
+        self.camera_optimizer.param_groups.clear()
+        self.images: list[torch.Tensor] = []
+        self.Ks: list[torch.Tensor] = []
+        self.poses: list[torch.Tensor] = []
+        self.step = 0
+        self.points_trained = 0
+        self.train_seconds = 0.0
+
+    # -- frames ---------------------------------------------------------------------------------
+    @property
+    def n_frames(self) -> int:
+        return len(self.images)
+
+    def add_frame(self, image: np.ndarray, T_world_cam: np.ndarray, K: np.ndarray) -> int:
+        """Add a posed RGB view (H, W, 3) in [0, 1] (or uint8); returns its frame index."""
+        image = np.asarray(image)
+        if image.ndim != 3 or image.shape[2] not in (3, 4):
+            raise InputError(f"frame image must be (H, W, 3), got shape {image.shape}")
+        if image.dtype == np.uint8:
+            image = image.astype(np.float32) / 255.0
+        image = image[..., :3].astype(np.float32)
+        if self.images and image.shape != tuple(self.images[0].shape):
+            raise InputError(f"frame image has shape {image.shape}, the first frame had {tuple(self.images[0].shape)}")
+        camera = Camera(K, T_world_cam, image.shape[1], image.shape[0])  # validates K and the pose
+        self.images.append(torch.from_numpy(np.ascontiguousarray(image)).to(self.device))
+        self.Ks.append(torch.as_tensor(camera.K, dtype=torch.float32, device=self.device))
+        self.poses.append(torch.as_tensor(camera.T_world_cam, dtype=torch.float32, device=self.device))
+        # Stacked copies for batched gathers, rebuilt once per added frame rather than once per step.
+        self._images = torch.stack(self.images)
+        self._Ks = torch.stack(self.Ks)
+        self._poses = torch.stack(self.poses)
+        delta = nn.Parameter(torch.zeros(6, device=self.device))
+        self.pose_deltas.append(delta)
+        self.camera_optimizer.add_param_group({"params": [delta]})
+        self.grid.mark_visible(camera.K, camera.T_world_cam, camera.width, camera.height)
+        return self.n_frames - 1
+
+    def refined_pose(self, index: int) -> np.ndarray:
+        """T_world_cam (4, 4) of frame `index` after extrinsic refinement."""
+        with torch.no_grad():
+            R, t = self._frame_poses(torch.tensor([index], device=self.device))
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R[0].cpu().numpy(), t[0].cpu().numpy()
+        return T
+
+    def _frame_poses(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Refined rotation (R, 3, 3) and centre (R, 3) of each frame index in `frames`."""
+        poses = self._poses[frames]
+        if not self.config.refine_cameras:
+            return poses[:, :3, :3], poses[:, :3, 3]
+        deltas = torch.stack(self.pose_deltas)
+        dR = so3_exp(deltas[:, :3])[frames]
+        R = poses[:, :3, :3] @ dR
+        t = poses[:, :3, 3] + (poses[:, :3, :3] @ deltas[frames, 3:, None])[..., 0]
+        return R, t
+
+    # -- training -------------------------------------------------------------------------------
+    def _density(self, x_world: torch.Tensor) -> torch.Tensor:
+        return self.field.density(x_world)
+
+    def update_grid(self) -> None:
+        """One occupancy-grid update (Instant-NGP's schedule: all cells while warming up)."""
+        self.grid.update(
+            self._density, self.step < self.config.grid_warmup_steps, self.config.grid_sample_fraction, self.generator
+        )
+
+    def train(self, steps: int, progress: bool = False) -> dict:
+        """Run `steps` training steps (any number, as often as wanted); returns the last step's stats."""
+        if not self.images:
+            raise InputError("NeRFTrainer.train: add at least one frame first")
+        from tqdm import tqdm
+
+        stats: dict = {}
+        bar = tqdm(range(steps), desc="nerf", disable=not progress, leave=False)
+        for _ in bar:
+            start = time.perf_counter()
+            if self.step % self.config.grid_update_every == 0 or self.grid.pending.any():
+                self.update_grid()
+            stats = self._train_step()
+            self.train_seconds += time.perf_counter() - start
+            self.step += 1
+            if progress and self.step % 10 == 0:
+                bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.1f}")
+        return stats
+
+    def _sample_rays(self, n: int) -> tuple[torch.Tensor, ...]:
+        h, w, _ = self.images[0].shape
+        g, dev = self.generator, self.device
+        frames = torch.randint(0, self.n_frames, (n,), generator=g, device=dev)
+        u = torch.randint(0, w, (n,), generator=g, device=dev)
+        v = torch.randint(0, h, (n,), generator=g, device=dev)
+        K = self._Ks[frames]
+        d_cam = torch.stack(
+            [(u + 0.5 - K[:, 0, 2]) / K[:, 0, 0], (v + 0.5 - K[:, 1, 2]) / K[:, 1, 1], torch.ones(n, device=dev)], -1
+        )
+        R, origins = self._frame_poses(frames)
+        dirs = (R @ d_cam[..., None])[..., 0]
+        dirs = dirs / dirs.norm(dim=-1, keepdim=True)
+        return origins, dirs, self._images[frames, v, u]
+
+    def _train_step(self) -> dict:
+        cfg = self.config
+        origins, dirs, target = self._sample_rays(cfg.rays_per_batch)
+        with torch.no_grad():
+            t_starts, t_ends, ray_idx = self.grid.sample(origins, dirs, self.boundaries)
+        n_rays = origins.shape[0]
+        if t_starts.numel() > cfg.max_samples_per_batch:  # drop the rays that do not fit whole
+            n_rays = int(ray_idx[cfg.max_samples_per_batch])
+            keep = ray_idx < n_rays
+            t_starts, t_ends, ray_idx = t_starts[keep], t_ends[keep], ray_idx[keep]
+            origins, dirs, target = origins[:n_rays], dirs[:n_rays], target[:n_rays]
+        mids = 0.5 * (t_starts + t_ends)
+        points = origins[ray_idx] + dirs[ray_idx] * mids[:, None]
+        tv_points = sample_tv_points(self.grid, cfg.tv_points, cfg.tv_min_density, cfg.tv_radius_m, self.generator)
+        n_tv = 0 if tv_points is None else tv_points.shape[0]
+        if n_tv:
+            points = torch.cat([points, tv_points])
+        sh = spherical_harmonics(dirs, cfg.sh_degree)[ray_idx]
+        sigmas, rgbs = self.field(points, sh, n_density_only=n_tv)
+        ray_sigmas = sigmas[: sigmas.shape[0] - n_tv]
+        trans, alpha = transmittance_and_alpha(t_starts, t_ends, ray_sigmas, ray_idx, n_rays)
+        weights = trans * alpha
+        rgb = accumulate_along_rays(weights, ray_idx, n_rays, rgbs)
+        opacity = accumulate_along_rays(weights, ray_idx, n_rays)
+        if cfg.random_background:
+            background = torch.rand(n_rays, 3, generator=self.generator, device=self.device)
+        else:
+            background = torch.zeros(n_rays, 3, device=self.device)
+        rgb = rgb + (1.0 - opacity) * background
+        photometric = huber(rgb, target, cfg.huber_delta)
+        loss = photometric
+        if n_tv:
+            loss = loss + tv_loss(sigmas[sigmas.shape[0] - n_tv :], cfg.tv_weight)
+        refine = cfg.refine_cameras and self.step % cfg.camera_update_every == 0
+        self.camera_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        if refine:
+            self.camera_optimizer.step()
+        self.points_trained += points.shape[0]
+        mse = float(((rgb.detach() - target) ** 2).mean())
+        return {
+            "step": self.step,
+            "loss": float(loss.detach()),
+            "psnr": -10.0 * math.log10(max(mse, 1e-10)),
+            "samples": int(points.shape[0]),
+            "rays": n_rays,
+        }
+
+    # -- rendering ------------------------------------------------------------------------------
+    @torch.no_grad()
+    def render_rays(
+        self,
+        origins: torch.Tensor,
+        dirs: torch.Tensor,
+        boundaries: torch.Tensor | None = None,
+        table_z_m: float = 0.0,
+    ) -> dict[str, torch.Tensor]:
+        """Colour, opacity and transmittance-threshold depth of rays (R, 3), marching in stages.
+
+        Density more than `depth_max_height_m` above `table_z_m` is ignored for depth (Evo-NeRF C.1);
+        a ray stops once its colour transmittance is below `early_stop_transmittance` and its depth is found.
+
+        Returns:
+            rgb (R, 3), opacity (R,), distance (R,) along the ray (NaN where never opaque enough).
+        """
+        cfg = self.config
+        boundaries = self.boundaries if boundaries is None else boundaries
+        n_all = origins.shape[0]
+        rgb = torch.zeros(n_all, 3, device=self.device)
+        opacity = torch.zeros(n_all, device=self.device)
+        distance = torch.full((n_all,), math.nan, device=self.device)
+        n_steps = boundaries.numel() - 1
+        for c0 in range(0, n_all, cfg.render_chunk_rays):
+            alive = torch.arange(c0, min(c0 + cfg.render_chunk_rays, n_all), device=self.device)
+            t_rgb = torch.ones(alive.numel(), device=self.device)
+            t_depth = torch.ones(alive.numel(), device=self.device)
+            for s0 in range(0, n_steps, _STAGE_STEPS):
+                o, d = origins[alive], dirs[alive]
+                t_starts, t_ends, idx = self.grid.sample(o, d, boundaries, s0, s0 + _STAGE_STEPS)
+                if t_starts.numel():
+                    n = alive.numel()
+                    points = o[idx] + d[idx] * (0.5 * (t_starts + t_ends))[:, None]
+                    sigmas, rgbs = self.field(points, spherical_harmonics(d, cfg.sh_degree)[idx])
+                    trans, alpha = transmittance_and_alpha(t_starts, t_ends, sigmas, idx, n, t_rgb)
+                    w = trans * alpha
+                    rgb.index_add_(0, alive, accumulate_along_rays(w, idx, n, rgbs))
+                    opacity.index_add_(0, alive, accumulate_along_rays(w, idx, n)[:, 0])
+                    tau = torch.zeros(n, device=self.device).index_add_(0, idx, sigmas * (t_ends - t_starts))
+                    t_rgb = t_rgb * torch.exp(-tau)
+                    low = points[:, 2] <= table_z_m + cfg.depth_max_height_m
+                    sig_d = torch.where(low, sigmas, torch.zeros_like(sigmas))
+                    dist = depth_at_transmittance(t_starts, t_ends, sig_d, idx, n, cfg.depth_transmittance, t_depth)
+                    found = ~torch.isnan(dist) & torch.isnan(distance[alive])
+                    distance[alive[found]] = dist[found]
+                    tau_d = torch.zeros(n, device=self.device).index_add_(0, idx, sig_d * (t_ends - t_starts))
+                    t_depth = t_depth * torch.exp(-tau_d)
+                keep = (t_rgb >= cfg.early_stop_transmittance) | (t_depth >= cfg.depth_transmittance)
+                alive, t_rgb, t_depth = alive[keep], t_rgb[keep], t_depth[keep]
+                if alive.numel() == 0:
+                    break
+        return {"rgb": rgb, "opacity": opacity, "distance": distance}
+
+    def _camera_rays(self, camera: Camera) -> tuple[torch.Tensor, torch.Tensor]:
+        o, d = camera.pixel_rays()
+        return (
+            torch.as_tensor(o, dtype=torch.float32, device=self.device),
+            torch.as_tensor(d, dtype=torch.float32, device=self.device),
+        )
+
+    def render(self, camera: Camera, table_z_m: float = 0.0) -> dict[str, np.ndarray]:
+        """Render a pinhole view: rgb (H, W, 3), opacity (H, W), depth (H, W) z-depth metres (NaN = none)."""
+        o, d = self._camera_rays(camera)
+        out = self.render_rays(o, d, table_z_m=table_z_m)
+        shape = (camera.height, camera.width)
+        distance = out["distance"].cpu().numpy().reshape(shape)
+        return {
+            "rgb": out["rgb"].cpu().numpy().reshape(*shape, 3),
+            "opacity": out["opacity"].cpu().numpy().reshape(shape),
+            "depth": camera.z_depth_of_ray_distance(distance).astype(np.float32),
+        }
+
+    def render_depth(self, camera: Camera, table_z_m: float = 0.0) -> np.ndarray:
+        """(H, W) float32 z-depth in metres where transmittance first falls below 0.9; NaN where it never does."""
+        return self.render(camera, table_z_m)["depth"]
+
+    def render_heightmap(self, spec: HeightmapSpec, table_z_m: float = 0.0) -> np.ndarray:
+        """Orthographic top-down heightmap (H, W) float32: height above the table, metres; NaN = no surface.
+
+        Rays start `depth_max_height_m` above the table (density above is ignored anyway) and step
+        down by the smallest marching step (no cone growth for parallel rays).
+        """
+        x, y = spec.pixel_centres_world()
+        top = table_z_m + self.config.depth_max_height_m
+        o = np.stack([x.ravel(), y.ravel(), np.full(x.size, top)], -1)
+        d = np.tile([0.0, 0.0, -1.0], (x.size, 1))
+        floor = float(self.box_lo[2])
+        boundaries = step_boundaries(0.0, top - floor, 0.0, self.dt_min, self.dt_min)
+        out = self.render_rays(
+            torch.as_tensor(o, dtype=torch.float32, device=self.device),
+            torch.as_tensor(d, dtype=torch.float32, device=self.device),
+            boundaries,
+            table_z_m,
+        )
+        height = top - out["distance"].cpu().numpy() - table_z_m
+        return height.reshape(spec.shape).astype(np.float32)
