@@ -13,6 +13,8 @@ from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
 from evonerf.nerf.config import NeRFConfig
+from evonerf.planners.config import PlannerConfig
+from evonerf.rgbd import RGBDConfig
 from evonerf.sim.config import SimConfig
 from radnet.config import PredictConfig, RadNetConfig
 from radnet.heightmap import HeightmapConfig
@@ -39,3 +41,5 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     nerf: NeRFConfig = field(default_factory=NeRFConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    rgbd: RGBDConfig = field(default_factory=RGBDConfig)

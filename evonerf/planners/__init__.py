@@ -1,0 +1,32 @@
+"""Grasp planners behind one protocol: Rad-Net and an analytic antipodal baseline on top-down heightmaps.
+
+`Planner` is the protocol (`plan(heightmap_m, spec) -> grasps, scores`); `RadNetPlanner` wraps Rad-Net's
+inference, `AnalyticPlanner` plans from heightmap geometry alone (Dex-Net 2.0's analytic baseline in spirit,
+not its learned GQ-CNN). Names load on first use, so the config sections import without torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_SOURCES = {
+    "Planner": "evonerf.planners.base",
+    "AnalyticPlanner": "evonerf.planners.analytic",
+    "RadNetPlanner": "evonerf.planners.learned",
+    "AnalyticConfig": "evonerf.planners.config",
+    "PlannerConfig": "evonerf.planners.config",
+}
+
+__all__ = list(_SOURCES)
+
+
+def __getattr__(name: str):
+    if name not in _SOURCES:
+        raise AttributeError(f"module 'evonerf.planners' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_SOURCES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

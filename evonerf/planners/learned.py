@@ -1,0 +1,47 @@
+"""Rad-Net as a `Planner`: the learned location and rotation nets on a heightmap (Evo-NeRF C)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from configs import InputError
+from radnet.config import PredictConfig
+from radnet.heightmap import HeightmapSpec, TopDownGrasp
+from radnet.inference import predict
+from radnet.model import RadNet
+
+__all__ = ["RadNetPlanner"]
+
+
+class RadNetPlanner:
+    """Grasps from Rad-Net's inference (`radnet.predict`); scores are its success probabilities.
+
+    Args:
+        net: a `RadNet` (trained or not). With `export=True` the planner runs `net.export()`, plain torch
+            layers with the same outputs in eval mode; an already exported net is used as it is.
+        config: NMS, masking and grasp-geometry settings of `radnet.predict` (`PredictConfig()` if None).
+        k: number of grasps returned at most.
+        export: run the exported copy of the net.
+    """
+
+    def __init__(self, net: RadNet, config: PredictConfig | None = None, k: int = 5, export: bool = True):
+        if k < 1:
+            raise InputError(f"planner.k must be at least 1, got {k}")
+        self.config = config or PredictConfig()
+        self.k = k
+        self.net = net.export() if export and not net.exported else net
+        self.net.eval()
+
+    @classmethod
+    def from_config(cls, net: RadNet, config) -> "RadNetPlanner":
+        """The planner of a root `evonerf.config.Config` (its predict and planner sections)."""
+        return cls(net, config.predict, config.planner.k, config.planner.export_radnet)
+
+    def plan(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> tuple[list[TopDownGrasp], np.ndarray]:
+        """Rad-Net's `k` best grasps of a heightmap (see `Planner.plan`); scores = confidences."""
+        heightmap_m = spec.check(heightmap_m)
+        grasps = predict(
+            self.net, heightmap_m, spec.metres_per_px, k=self.k, config=self.config, centre_xy=spec.centre_xy
+        )
+        grasps.sort(key=lambda g: -g.confidence)
+        return grasps, np.array([g.confidence for g in grasps], dtype=np.float32)
