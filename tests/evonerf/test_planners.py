@@ -119,6 +119,7 @@ def test_deterministic_with_subsampling():
     c = planner.plan(heightmap, SPEC)
     d = planner.plan(heightmap, SPEC)
     assert a[0] and a[0] == b[0] == c[0] == d[0]
+    assert AnalyticPlanner.from_config(Config()).plan(heightmap, SPEC)[0] == AnalyticPlanner().plan(heightmap, SPEC)[0]
     np.testing.assert_array_equal(a[1], b[1])
 
 
