@@ -6,6 +6,8 @@ the field maps them into the scene box itself.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -102,6 +104,17 @@ class NeRFField(nn.Module):
             width = config.color_hidden
         layers += [nn.Linear(width, 3), nn.Sigmoid()]
         self.color_mlp = nn.Sequential(*layers)
+        if generator is not None:  # nn.Linear's own init draws from torch's global RNG
+            self._init_linear(generator)
+
+    @torch.no_grad()
+    def _init_linear(self, generator: torch.Generator) -> None:
+        """PyTorch's default Linear init (uniform ±1/sqrt(fan_in)), drawn from `generator`."""
+        for layer in self.modules():
+            if isinstance(layer, nn.Linear):
+                bound = 1.0 / math.sqrt(layer.in_features)
+                for p in (layer.weight, layer.bias):
+                    p.copy_(torch.rand(p.shape, generator=generator) * 2 * bound - bound)
 
     def _density_and_geo(self, x_world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.density_mlp(self.encoding(self.box.normalise(x_world)))

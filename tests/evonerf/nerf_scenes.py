@@ -8,7 +8,7 @@ from evonerf.camera import Camera, look_at
 
 SPHERE_CENTRE = np.array([0.0, 0.0, 0.08])
 SPHERE_RADIUS = 0.08
-TABLE_HALF_M = 0.3
+TABLE_HALF_M = 0.9
 
 
 def shade(points: np.ndarray, on_sphere: np.ndarray) -> np.ndarray:

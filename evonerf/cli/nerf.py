@@ -1,0 +1,166 @@
+"""`evonerf nerf fit`: fit a NeRF to a captured-scene folder, render held-out views, depth and a heightmap."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+import configs
+from configs import InputError
+from evonerf.config import Config
+
+COMMAND = ("nerf", "fit")
+GROUP_HELP = "fit and render NeRFs"
+HELP = "fit a NeRF to a captured-scene folder (transforms.json + images); write renders, depth, heightmap, metrics"
+SECTIONS = ("nerf", "heightmap")
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "scene_dir", type=Path, help="captured-scene folder (transforms.json, images/, optional depth/, masks/)"
+    )
+    parser.add_argument("--out", type=Path, required=True, help="run folder to write")
+    parser.add_argument("--steps", type=int, help="training steps (default: nerf.steps)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _load_image(path: Path) -> np.ndarray:
+    """RGB (H, W, 3) float32 in [0, 1] of an 8- or 16-bit image file."""
+    import cv2
+
+    if not path.is_file():
+        raise InputError(f"{path}: image listed in transforms.json does not exist")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"{path}: not a readable image")
+    if image.ndim == 2:
+        image = np.repeat(image[..., None], 3, -1)
+    image = cv2.cvtColor(image[..., :3], cv2.COLOR_BGR2RGB)
+    return image.astype(np.float32) / (65535.0 if image.dtype == np.uint16 else 255.0)
+
+
+def _load_mask(path: Path) -> np.ndarray:
+    """Object-id mask (H, W) > 0 where an object is."""
+    import cv2
+
+    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if mask is None:
+        raise InputError(f"{path}: not a readable mask image")
+    return (mask if mask.ndim == 2 else mask[..., 0]) > 0
+
+
+def _resolve(folder: Path, name: str, suffixes: tuple[str, ...]) -> Path:
+    path = folder / name
+    if path.suffix or path.is_file():
+        return path
+    for suffix in suffixes:  # the NeRF synthetic layout leaves the extension off
+        if path.with_suffix(suffix).is_file():
+            return path.with_suffix(suffix)
+    return path
+
+
+def _picture(path: Path, panels: list[tuple[str, np.ndarray]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3))
+    for ax, (title, image) in zip(np.atleast_1d(axes), panels, strict=False):
+        ax.imshow(image, cmap=None if image.ndim == 3 else "viridis")
+        ax.set_title(title)
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace, config: Config) -> None:
+    import torch
+
+    from evonerf.camera import read_capture
+    from evonerf.nerf.trainer import NeRFTrainer
+    from radnet.heightmap import HeightmapSpec
+
+    torch.set_num_threads(max(torch.get_num_threads(), 1))
+    capture = read_capture(args.scene_dir)
+    steps = config.nerf.steps if args.steps is None else args.steps
+    if steps < 0:
+        raise InputError(f"--steps must be at least 0, got {steps}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    configs.save_yaml(config, args.out / "config.yaml")
+    every = config.nerf.holdout_every
+    n = len(capture.frames)
+    held = [i for i in range(n) if every > 0 and n > 1 and i % every == every // 2]
+    trainer = NeRFTrainer(config.nerf, device=config.device, seed=config.seed)
+    for i, frame in enumerate(capture.frames):
+        if i not in held:
+            trainer.add_frame(
+                _load_image(_resolve(args.scene_dir, frame.file_path, (".png", ".jpg"))), frame.T_world_cam, capture.K
+            )
+    start = time.perf_counter()
+    trainer.train(steps, progress=not args.no_progress)
+    train_s = time.perf_counter() - start
+
+    sq_err, depth_err, object_err = [], [], []
+    for i in held or [0]:
+        frame, camera = capture.frames[i], capture.camera(i)
+        image = _load_image(_resolve(args.scene_dir, frame.file_path, (".png", ".jpg")))
+        out = trainer.render(camera)
+        sq_err.append(((out["rgb"] - image[..., :3]) ** 2).ravel())
+        panels = [("rendered", out["rgb"].clip(0, 1)), ("captured", image[..., :3]), ("depth (m)", out["depth"])]
+        np.save(args.out / f"depth_{i:03d}.npy", out["depth"])
+        if frame.depth_path and (args.scene_dir / frame.depth_path).is_file():
+            gt = np.load(args.scene_dir / frame.depth_path)
+            err = out["depth"] - gt
+            valid = np.isfinite(gt)
+            depth_err.append(np.where(np.isfinite(err), err, np.nan)[valid])
+            if frame.mask_path and (args.scene_dir / frame.mask_path).is_file():
+                mask = _load_mask(args.scene_dir / frame.mask_path)
+                object_err.append(np.where(np.isfinite(err), err, np.nan)[valid & mask])
+            panels.append(("|depth error| (m)", np.abs(err)))
+        _picture(args.out / f"view_{i:03d}.png", panels)
+        import cv2
+
+        rgb8 = (out["rgb"].clip(0, 1) * 255).round().astype(np.uint8)
+        cv2.imwrite(str(args.out / f"rgb_{i:03d}.png"), cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR))
+    spec = HeightmapSpec.from_config(config.heightmap)
+    heightmap = trainer.render_heightmap(spec)
+    np.save(args.out / "heightmap.npy", heightmap)
+    _picture(args.out / "heightmap.png", [("heightmap (m above table)", heightmap)])
+
+    def rmse(errs):
+        e = np.concatenate(errs) if errs else np.array([])
+        return float(np.sqrt(np.nanmean(e**2))) if np.isfinite(e).any() else None
+
+    def mae(errs):
+        e = np.concatenate(errs) if errs else np.array([])
+        return float(np.nanmean(np.abs(e))) if np.isfinite(e).any() else None
+
+    mse = float(np.concatenate(sq_err).mean())
+    all_depth = np.concatenate(depth_err) if depth_err else np.array([])
+    metrics = {
+        "psnr": -10.0 * math.log10(max(mse, 1e-10)),
+        "depth_rmse_m": rmse(depth_err),
+        "depth_mae_m": mae(depth_err),
+        "depth_rmse_objects_m": rmse(object_err),
+        "depth_missing_fraction": float(np.isnan(all_depth).mean()) if all_depth.size else None,
+        "train_s": train_s,
+        "steps": steps,
+        "points_per_s": trainer.points_trained / max(trainer.train_seconds, 1e-9),
+        "train_frames": trainer.n_frames,
+        "heldout_frames": held,
+        "preset": args.preset,
+    }
+    configs.atomic_write(args.out / "metrics.json", json.dumps(metrics, indent=1))
+    print(
+        json.dumps({k: metrics[k] for k in ("psnr", "depth_rmse_m", "depth_rmse_objects_m", "train_s", "points_per_s")})
+    )

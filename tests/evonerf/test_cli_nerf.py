@@ -1,0 +1,49 @@
+"""A 2-step smoke run of `evonerf nerf fit` on a tiny captured-scene folder."""
+
+import json
+
+import cv2
+import numpy as np
+from nerf_scenes import render_view, ring_cameras
+
+from evonerf.camera import Capture, Frame, write_capture
+from evonerf.cli import main
+
+
+def test_nerf_fit_writes_a_run_folder(tmp_path):
+    scene = tmp_path / "scene"
+    (scene / "images").mkdir(parents=True)
+    (scene / "depth").mkdir()
+    cameras = ring_cameras(9, width=24, height=18)
+    frames = []
+    for i, camera in enumerate(cameras):
+        rgb, depth = render_view(camera)
+        cv2.imwrite(
+            str(scene / "images" / f"{i:04d}.png"), cv2.cvtColor((rgb * 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
+        )
+        np.save(scene / "depth" / f"{i:04d}.npy", depth.astype(np.float32))
+        frames.append(Frame(f"images/{i:04d}.png", camera.T_world_cam, depth_path=f"depth/{i:04d}.npy"))
+    write_capture(scene, Capture(cameras[0].K, 24, 18, frames))
+    out = tmp_path / "run"
+    argv = ["nerf", "fit", str(scene), "--steps", "2", "--out", str(out), "--no-progress"]
+    argv += [
+        "--nerf.grid-resolution",
+        "16",
+        "--nerf.rays-per-batch",
+        "64",
+        "--nerf.tv-points",
+        "64",
+        "--heightmap.size-px",
+        "8",
+    ]
+    assert main(argv) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["steps"] == 2 and metrics["heldout_frames"] == [4]
+    assert np.isfinite(metrics["psnr"]) and metrics["depth_rmse_m"] is not None
+    assert (out / "config.yaml").is_file() and (out / "view_004.png").is_file() and (out / "heightmap.npy").is_file()
+    assert np.load(out / "heightmap.npy").shape == (8, 8)
+
+
+def test_nerf_fit_names_a_missing_folder(tmp_path, capsys):
+    assert main(["nerf", "fit", str(tmp_path / "nowhere"), "--out", str(tmp_path / "run")]) == 2
+    assert "transforms.json" in capsys.readouterr().err
