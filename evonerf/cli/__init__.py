@@ -19,9 +19,12 @@ from evonerf.config import Config
 
 COMMANDS = (
     "evonerf.cli.scene",
+    "evonerf.cli.nerf",
     "evonerf.cli.train",
     "evonerf.cli.predict",
     "evonerf.cli.grasps",
+    "evonerf.cli.dataset_generate",
+    "evonerf.cli.dataset_show",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 
