@@ -23,8 +23,6 @@ COMMANDS = (
     "evonerf.cli.train",
     "evonerf.cli.predict",
     "evonerf.cli.grasps",
-    "evonerf.cli.dataset_generate",
-    "evonerf.cli.dataset_show",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 
