@@ -43,7 +43,9 @@ def main() -> None:
     K = intrinsics(config.trajectory)
     t = config.trajectory
     poses = capture_poses(t)
-    cameras = [Camera(K, poses[i], t.width_px, t.height_px) for i in np.linspace(0, len(poses) - 1, args.views).astype(int)]
+    cameras = [
+        Camera(K, poses[i], t.width_px, t.height_px) for i in np.linspace(0, len(poses) - 1, args.views).astype(int)
+    ]
     start = time.perf_counter()
     renderer = SceneRenderer(scene, look, config.render)
     load_s = time.perf_counter() - start
@@ -52,17 +54,21 @@ def main() -> None:
     for i, camera in enumerate(cameras):
         renderer.render(camera, i)
     per_view = (time.perf_counter() - start) / len(cameras)
-    print(json.dumps({
-        "seconds_per_view": round(per_view, 4),
-        "seconds_compose_3_objects": round(float(np.median(compose_times)), 4),
-        "seconds_load_scene": round(load_s, 4),
-        "variant": renderer.variant,
-        "width_px": t.width_px,
-        "height_px": t.height_px,
-        "spp": config.render.spp,
-        "preset": args.preset,
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-    }))
+    print(
+        json.dumps(
+            {
+                "seconds_per_view": round(per_view, 4),
+                "seconds_compose_3_objects": round(float(np.median(compose_times)), 4),
+                "seconds_load_scene": round(load_s, 4),
+                "variant": renderer.variant,
+                "width_px": t.width_px,
+                "height_px": t.height_px,
+                "spp": config.render.spp,
+                "preset": args.preset,
+                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

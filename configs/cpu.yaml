@@ -15,3 +15,5 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160Ã
   tv_points: 4096
   render_chunk_rays: 4096
   steps: 1000
+dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
+  n_views: 24

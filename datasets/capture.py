@@ -20,7 +20,7 @@ from configs import atomic_write
 from datasets.render import RenderConfig, SceneRenderer, View, sample_look
 from datasets.scene import Scene, SceneConfig, compose_scene
 from datasets.trajectory import TrajectoryConfig, capture_poses, intrinsics, perturb_pose
-from evonerf.camera import Camera, Capture, Frame, OPENGL_FROM_OPENCV, write_capture
+from evonerf.camera import OPENGL_FROM_OPENCV, Camera, Capture, Frame, write_capture
 
 __all__ = ["capture_scene", "render_capture", "write_views", "contact_sheet"]
 
@@ -49,8 +49,15 @@ def write_views(folder: Path, views: list[View], clean_poses: list[np.ndarray]) 
         np.save(buffer, view.depth.astype(np.float32))
         atomic_write(folder / "depth" / f"{name}.npy", buffer.getvalue())
         true_pose_gl = (view.camera.T_world_cam @ OPENGL_FROM_OPENCV).tolist()
-        frames.append(Frame(f"images/{name}.png", T_clean, f"depth/{name}.npy", f"masks/{name}.png",
-                            {"T_world_cam_true": true_pose_gl}))
+        frames.append(
+            Frame(
+                f"images/{name}.png",
+                T_clean,
+                f"depth/{name}.npy",
+                f"masks/{name}.png",
+                {"T_world_cam_true": true_pose_gl},
+            )
+        )
     camera = views[0].camera
     capture = Capture(camera.K, camera.width, camera.height, frames)
     write_capture(folder, capture)
@@ -86,7 +93,11 @@ def contact_sheet(views: list[View], path: Path, max_views: int = 6) -> None:
 
 
 def render_capture(
-    scene: Scene, look, trajectory: TrajectoryConfig, render: RenderConfig, rng: np.random.Generator,
+    scene: Scene,
+    look,
+    trajectory: TrajectoryConfig,
+    render: RenderConfig,
+    rng: np.random.Generator,
     progress: bool = True,
 ) -> tuple[list[View], list[np.ndarray]]:
     """Render `scene` along the trajectory from noisy poses; returns the views and the clean poses."""

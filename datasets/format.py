@@ -17,7 +17,16 @@ import numpy as np
 
 from configs import atomic_write
 
-__all__ = ["FORMAT_VERSION", "INDEX", "scene_id", "scene_file", "write_scene", "append_index", "latest_index", "compact_index"]
+__all__ = [
+    "FORMAT_VERSION",
+    "INDEX",
+    "scene_id",
+    "scene_file",
+    "write_scene",
+    "append_index",
+    "latest_index",
+    "compact_index",
+]
 
 FORMAT_VERSION = 1
 """Bumped whenever a field changes meaning (DESIGN.md)."""
@@ -48,9 +57,18 @@ def write_scene(root: Path, index: int, arrays: dict[str, np.ndarray], meta: dic
 
 
 def append_index(root: Path, entry: dict[str, Any]) -> None:
-    """Append one line to `index.jsonl` and push it to disk before returning."""
-    with open(Path(root) / INDEX, "a") as f:
-        f.write(json.dumps(entry, sort_keys=True) + "\n")
+    """Append one line to `index.jsonl` and push it to disk before returning.
+
+    A torn last line (a job killed mid-write) is ended first, so the new line stands on its own.
+    """
+    path = Path(root) / INDEX
+    torn = False
+    if path.is_file() and path.stat().st_size:
+        with open(path, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            torn = f.read(1) != b"\n"
+    with open(path, "a") as f:
+        f.write(("\n" if torn else "") + json.dumps(entry, sort_keys=True) + "\n")
         f.flush()
         os.fsync(f.fileno())
 

@@ -6,8 +6,8 @@ z = 0 with its axis on z. `make_glassware(kind, rng)` samples one with realistic
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import trimesh
@@ -67,12 +67,26 @@ def _wineglass(rng: np.random.Generator) -> trimesh.Trimesh:
     top = stem_h + bowl_h
     outer = _curve(stem_r, stem_h, rim_r, top, 14, belly)
     inner = _curve(0.0, stem_h + 3 * wall, rim_r - wall, top, 14, belly)[::-1]
-    profile = [(0.0, 0.0), (foot_r, 0.0), (foot_r, foot_t), (stem_r, foot_t + 0.006), *outer, *inner[:-1], (0.0, inner[-1][1])]
+    profile = [
+        (0.0, 0.0),
+        (foot_r, 0.0),
+        (foot_r, foot_t),
+        (stem_r, foot_t + 0.006),
+        *outer,
+        *inner[:-1],
+        (0.0, inner[-1][1]),
+    ]
     return _revolve(profile)
 
 
-def _straight_glass(rng: np.random.Generator, height: tuple[float, float], radius: tuple[float, float],
-                    taper: tuple[float, float], base: tuple[float, float], wall: tuple[float, float]) -> trimesh.Trimesh:
+def _straight_glass(
+    rng: np.random.Generator,
+    height: tuple[float, float],
+    radius: tuple[float, float],
+    taper: tuple[float, float],
+    base: tuple[float, float],
+    wall: tuple[float, float],
+) -> trimesh.Trimesh:
     h = rng.uniform(*height)
     top_r = rng.uniform(*radius)
     bottom_r = top_r * rng.uniform(*taper)
@@ -125,7 +139,12 @@ def _lightbulb(rng: np.random.Generator) -> trimesh.Trimesh:
         bulb = [(r * np.sin(a), centre_z - r * np.cos(a)) for a in angles]
         bulb = [(max(x, 0.0), z) for x, z in bulb]
         bottom = offset
-        profile = [(0.0, bottom), (neck_r - offset, bottom), *[p for p in bulb[::-1] if p[1] > bottom], (0.0, centre_z + r)]
+        profile = [
+            (0.0, bottom),
+            (neck_r - offset, bottom),
+            *[p for p in bulb[::-1] if p[1] > bottom],
+            (0.0, centre_z + r),
+        ]
         return _revolve(profile)
 
     outer, inner = shell(0.0), shell(w)
@@ -138,7 +157,12 @@ def _tape_dispenser(rng: np.random.Generator) -> trimesh.Trimesh:
     length, width, height = rng.uniform(0.12, 0.16), rng.uniform(0.05, 0.065), rng.uniform(0.06, 0.08)
     end_r = height * rng.uniform(0.45, 0.5)
     arc = np.linspace(0.0, np.pi / 2, 10)
-    side = [(0.0, 0.0), (length, 0.0), *[(length - end_r + end_r * np.cos(a), height - end_r + end_r * np.sin(a)) for a in arc], (0.0, height * 0.6)]
+    side = [
+        (0.0, 0.0),
+        (length, 0.0),
+        *[(length - end_r + end_r * np.cos(a), height - end_r + end_r * np.sin(a)) for a in arc],
+        (0.0, height * 0.6),
+    ]
     # The side profile is convex, so the solid is the hull of that profile at both faces.
     xz = np.asarray(side)
     points = np.concatenate([np.insert(xz, 1, y, axis=1) for y in (-width / 2, width / 2)])

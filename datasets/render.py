@@ -45,7 +45,7 @@ class RenderConfig:
     spp: int = 32
     """samples per pixel — 32 in the cpu preset (Evo-NeRF B lowered ray counts to the least that looks real)"""
     variant: Literal["auto", "scalar_rgb", "llvm_ad_rgb"] = "scalar_rgb"
-    """Mitsuba variant: scalar_rgb needs no system library and is bit-reproducible; auto takes llvm_ad_rgb where a libLLVM ≥ 16 loads"""
+    """Mitsuba variant: scalar_rgb needs no system library, bit-reproducible; auto: llvm_ad_rgb if libLLVM ≥ 16 loads"""
     max_depth: int = 12
     """longest light path, bounces — 12, our choice: enough for light to pass two glass walls both ways"""
     glass_ior: float = 1.5
@@ -112,8 +112,10 @@ def sample_look(scene: Scene, config: RenderConfig, rng: np.random.Generator) ->
     total = rng.uniform(config.total_intensity_min, config.total_intensity_max)
     shares = rng.dirichlet(np.ones(n_lights))
     lights = [
-        {"position": [float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), float(rng.uniform(0.6, 1.6))],
-         "intensity": float(total * s)}
+        {
+            "position": [float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), float(rng.uniform(0.6, 1.6))],
+            "intensity": float(total * s),
+        }
         for s in shares
     ]
     materials = {}
@@ -150,7 +152,8 @@ def _llvm_works() -> bool:
     probe = (
         "import mitsuba as mi; mi.set_variant('llvm_ad_rgb');"
         "mi.render(mi.load_dict({'type': 'scene', 'sphere': {'type': 'sphere'},"
-        "'integrator': {'type': 'path'},'sensor': {'type': 'perspective', 'film': {'type': 'hdrfilm', 'width': 4, 'height': 4}}}), spp=1)"
+        "'integrator': {'type': 'path'},"
+        "'sensor': {'type': 'perspective', 'film': {'type': 'hdrfilm', 'width': 4, 'height': 4}}}), spp=1)"
     )
     try:
         return subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=120).returncode == 0
@@ -204,7 +207,13 @@ def _bsdf(material: dict, config: RenderConfig) -> dict:
     if scratch_seed is not None:
         texture = scratch_roughness(256, max(roughness, 1e-3), np.random.default_rng(scratch_seed))
         alpha = {"type": "bitmap", "bitmap": mi.Bitmap(texture), "raw": True, "filter_type": "nearest"}
-    return {"type": "roughdielectric", "distribution": "ggx", "alpha": alpha, "int_ior": config.glass_ior, "ext_ior": 1.0}
+    return {
+        "type": "roughdielectric",
+        "distribution": "ggx",
+        "alpha": alpha,
+        "int_ior": config.glass_ior,
+        "ext_ior": 1.0,
+    }
 
 
 def _scene_dict(scene: Scene, look: Look, config: RenderConfig, folder: Path) -> dict:
@@ -222,13 +231,18 @@ def _scene_dict(scene: Scene, look: Look, config: RenderConfig, folder: Path) ->
         "ambient": {"type": "constant", "radiance": {"type": "rgb", "value": [config.ambient] * 3}},
     }
     for i, light in enumerate(look.lights):
-        spec[f"light_{i}"] = {"type": "point", "position": light["position"],
-                              "intensity": {"type": "rgb", "value": [light["intensity"]] * 3}}
+        spec[f"light_{i}"] = {
+            "type": "point",
+            "position": light["position"],
+            "intensity": {"type": "rgb", "value": [light["intensity"]] * 3},
+        }
     for obj in scene.objects:
         path = folder / f"object_{obj.object_id}.ply"
         _write_ply(path, obj.mesh)
         spec[f"object_{obj.object_id}"] = {
-            "type": "ply", "filename": str(path), "to_world": mi.ScalarTransform4f(np.asarray(obj.T_world_obj)),
+            "type": "ply",
+            "filename": str(path),
+            "to_world": mi.ScalarTransform4f(np.asarray(obj.T_world_obj)),
             "bsdf": _bsdf(look.materials[obj.object_id], config),
         }
     return spec
@@ -243,12 +257,25 @@ def _sensor(camera: Camera, spp: int, centre_samples: bool) -> dict:
     if not math.isclose(K[0, 0], K[1, 1], rel_tol=1e-6):
         raise InputError("the renderer needs square pixels (fl_x == fl_y)")
     fov_x = math.degrees(2 * math.atan(camera.width / (2 * K[0, 0])))
-    sampler = {"type": "stratified", "sample_count": 1, "jitter": False} if centre_samples else {"type": "independent", "sample_count": spp}
+    sampler = (
+        {"type": "stratified", "sample_count": 1, "jitter": False}
+        if centre_samples
+        else {"type": "independent", "sample_count": spp}
+    )
     return {
-        "type": "perspective", "fov": fov_x, "fov_axis": "x", "near_clip": 1e-3, "far_clip": 100.0,
+        "type": "perspective",
+        "fov": fov_x,
+        "fov_axis": "x",
+        "near_clip": 1e-3,
+        "far_clip": 100.0,
         "to_world": mi.ScalarTransform4f(camera.T_world_cam @ MITSUBA_FROM_OPENCV),
-        "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height, "rfilter": {"type": "box"},
-                 "pixel_format": "rgb"},
+        "film": {
+            "type": "hdrfilm",
+            "width": camera.width,
+            "height": camera.height,
+            "rfilter": {"type": "box"},
+            "pixel_format": "rgb",
+        },
         "sampler": sampler,
     }
 

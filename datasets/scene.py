@@ -76,13 +76,15 @@ class Scene:
         for obj in self.objects:
             mesh_path = f"meshes/{obj.object_id:02d}_{obj.kind}.ply"
             obj.mesh.export(folder / mesh_path)
-            records.append({
-                "object_id": obj.object_id,
-                "kind": obj.kind,
-                "mesh": mesh_path,
-                "stable_pose": obj.stable_pose,
-                "T_world_obj": np.asarray(obj.T_world_obj).tolist(),
-            })
+            records.append(
+                {
+                    "object_id": obj.object_id,
+                    "kind": obj.kind,
+                    "mesh": mesh_path,
+                    "stable_pose": obj.stable_pose,
+                    "T_world_obj": np.asarray(obj.T_world_obj).tolist(),
+                }
+            )
         data = {"seed": self.seed, "objects": records, **(extra or {})}
         atomic_write(folder / "scene.json", json.dumps(data, indent=1))
 
@@ -94,8 +96,13 @@ class Scene:
             raise InputError(f"{folder}: no scene.json (not a rendered scene folder)")
         data = json.loads(path.read_text())
         objects = [
-            SceneObject(r["object_id"], r["kind"], trimesh.load(folder / r["mesh"], force="mesh"),
-                        np.asarray(r["T_world_obj"], dtype=np.float64), r.get("stable_pose", 0))
+            SceneObject(
+                r["object_id"],
+                r["kind"],
+                trimesh.load(folder / r["mesh"], force="mesh"),
+                np.asarray(r["T_world_obj"], dtype=np.float64),
+                r.get("stable_pose", 0),
+            )
             for r in data["objects"]
         ]
         return cls(objects, data.get("seed"))
@@ -172,7 +179,7 @@ def compose_scene(
         pose_index = int(rng.choice(len(probs), p=probs))
         T_table_rest = poses[pose_index]
         # Centre the footprint on the sampled (x, y) so the range applies to the object, not its frame.
-        rest_centre = (mesh.bounds.mean(0) @ T_table_rest[:3, :3].T + T_table_rest[:3, 3])
+        rest_centre = mesh.bounds.mean(0) @ T_table_rest[:3, :3].T + T_table_rest[:3, 3]
         for _ in range(config.max_placement_tries):
             x, y = rng.uniform(-config.placement_range_m, config.placement_range_m, size=2)
             yaw = rng.uniform(-config.yaw_range_rad, config.yaw_range_rad)
@@ -183,8 +190,10 @@ def compose_scene(
             if not any(in_collision(candidate, other) for other in placed):
                 break
         else:
-            raise InputError(f"could not place object {object_id} ({kind}) clear of the others in "
-                             f"{config.max_placement_tries} tries; use fewer objects")
+            raise InputError(
+                f"could not place object {object_id} ({kind}) clear of the others in "
+                f"{config.max_placement_tries} tries; use fewer objects"
+            )
         placed.append(candidate)
         objects.append(SceneObject(object_id, kind, mesh, T_world_obj, pose_index))
     return Scene(objects)

@@ -30,7 +30,9 @@ def voronoi_background(size: int, rng: np.random.Generator) -> np.ndarray:
     return (weight * low + (1 - weight) * high).astype(np.float32)
 
 
-def scratch_roughness(size: int, base_roughness: float, rng: np.random.Generator, n_scratches: int | None = None) -> np.ndarray:
+def scratch_roughness(
+    size: int, base_roughness: float, rng: np.random.Generator, n_scratches: int | None = None
+) -> np.ndarray:
     """A (size, size, 1) float32 GGX roughness map: `base_roughness` with thin rough scratch lines."""
     import cv2
 

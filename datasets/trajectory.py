@@ -30,7 +30,7 @@ class TrajectoryConfig:
     radius_m: float = 0.55
     """camera distance from the workspace centre, metres — our choice: the ±0.2 m workspace fills the view"""
     theta_start_deg: float = -85.0
-    """azimuth at the start of a sweep, degrees, 0 = on the robot's side (−x) — −85°, Evo-NeRF A.2 (sign lost in the text)"""
+    """azimuth where a sweep starts, degrees, 0 = robot's side (−x) — −85°, Evo-NeRF A.2 (sign lost in the text)"""
     theta_end_deg: float = 75.0
     """azimuth at the end of a sweep, degrees — 75°, Evo-NeRF A.2"""
     phi_start_deg: float = 15.0
@@ -63,7 +63,9 @@ def intrinsics(config: TrajectoryConfig) -> np.ndarray:
 
 def _on_sphere(radius: float, theta_deg: np.ndarray, phi_deg: np.ndarray) -> np.ndarray:
     theta, phi = np.radians(theta_deg), np.radians(phi_deg)
-    return np.stack([-radius * np.cos(phi) * np.cos(theta), radius * np.cos(phi) * np.sin(theta), radius * np.sin(phi)], -1)
+    return np.stack(
+        [-radius * np.cos(phi) * np.cos(theta), radius * np.cos(phi) * np.sin(theta), radius * np.sin(phi)], -1
+    )
 
 
 def capture_poses(config: TrajectoryConfig) -> list[np.ndarray]:

@@ -34,7 +34,9 @@ class Camera:
         self.K = np.asarray(self.K, dtype=np.float64)
         self.T_world_cam = np.asarray(self.T_world_cam, dtype=np.float64)
         if self.K.shape != (3, 3) or self.T_world_cam.shape != (4, 4):
-            raise InputError(f"camera needs K (3, 3) and T_world_cam (4, 4), got {self.K.shape} and {self.T_world_cam.shape}")
+            raise InputError(
+                f"camera needs K (3, 3) and T_world_cam (4, 4), got {self.K.shape} and {self.T_world_cam.shape}"
+            )
         if not (np.isfinite(self.K).all() and np.isfinite(self.T_world_cam).all()):
             raise InputError("camera intrinsics or pose contain NaN or inf")
         R = self.T_world_cam[:3, :3]
@@ -75,7 +77,7 @@ class Camera:
         return np.asarray(distance) * cos
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+def look_at(eye: np.ndarray, target: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
     """`T_world_cam` (OpenCV axes) of a camera at `eye` looking at `target`, image up towards `up`.
 
     Straight above or below the target (`up` parallel to the view), the image top points along +x.
@@ -83,6 +85,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0,
     eye, target = np.asarray(eye, dtype=np.float64), np.asarray(target, dtype=np.float64)
     z = target - eye
     z /= np.linalg.norm(z)
+    up = np.asarray(up, dtype=np.float64)
     if abs(float(np.dot(z, up))) > 0.9999:
         up = np.array([1.0, 0.0, 0.0])
     x = np.cross(z, up)
@@ -135,8 +138,14 @@ def write_capture(folder: str | Path, capture: Capture) -> Path:
             record["mask_path"] = frame.mask_path
         frames.append(record)
     data = {
-        "fl_x": float(K[0, 0]), "fl_y": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
-        "w": int(capture.width), "h": int(capture.height), "camera_model": "OPENCV", "frames": frames,
+        "fl_x": float(K[0, 0]),
+        "fl_y": float(K[1, 1]),
+        "cx": float(K[0, 2]),
+        "cy": float(K[1, 2]),
+        "w": int(capture.width),
+        "h": int(capture.height),
+        "camera_model": "OPENCV",
+        "frames": frames,
     }
     path = folder / "transforms.json"
     atomic_write(path, json.dumps(data, indent=1))
@@ -184,6 +193,18 @@ def read_capture(folder: str | Path) -> Capture:
         T = np.asarray(record.get("transform_matrix"), dtype=np.float64)
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise InputError(f"{path}: frame {i} has a missing or non-finite transform_matrix")
-        extra = {k: v for k, v in record.items() if k not in ("file_path", "transform_matrix", "depth_file_path", "mask_path")}
-        frames.append(Frame(record["file_path"], T @ OPENGL_FROM_OPENCV, record.get("depth_file_path"), record.get("mask_path"), extra))
+        extra = {
+            k: v
+            for k, v in record.items()
+            if k not in ("file_path", "transform_matrix", "depth_file_path", "mask_path")
+        }
+        frames.append(
+            Frame(
+                record["file_path"],
+                T @ OPENGL_FROM_OPENCV,
+                record.get("depth_file_path"),
+                record.get("mask_path"),
+                extra,
+            )
+        )
     return Capture(K, width, height, frames)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from datasets.generate import DatasetConfig
 from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
@@ -43,3 +44,4 @@ class Config:
     nerf: NeRFConfig = field(default_factory=NeRFConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)

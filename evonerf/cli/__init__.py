@@ -11,7 +11,6 @@ import importlib
 import logging
 import sys
 import typing
-from pathlib import Path
 
 import configs
 from configs import InputError
@@ -23,6 +22,8 @@ COMMANDS = (
     "evonerf.cli.train",
     "evonerf.cli.predict",
     "evonerf.cli.grasps",
+    "evonerf.cli.dataset_generate",
+    "evonerf.cli.dataset_show",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 
@@ -71,9 +72,7 @@ def config_from_args(args: argparse.Namespace) -> Config:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="evonerf", description="Grasp glassware from RGB: evolving NeRF + Rad-Net."
-    )
+    parser = argparse.ArgumentParser(prog="evonerf", description="Grasp glassware from RGB: evolving NeRF + Rad-Net.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     tree = {(): parser.add_subparsers(title="commands", metavar="COMMAND", required=True)}
     for module_name in COMMANDS:
@@ -93,7 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
     try:
         config = config_from_args(args)
         args.command.run(args, config)

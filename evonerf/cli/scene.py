@@ -19,7 +19,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="scene folder to write")
     parser.add_argument("--objects", type=int, help="number of objects (default: uniform in scene.n-objects-min..max)")
     parser.add_argument("--views", type=int, help="number of views (sets trajectory.n-views or trajectory.arc-views)")
-    parser.add_argument("--objects-dir", type=Path, help="a folder of OBJ/STL/PLY meshes (metres) to use instead of procedural glassware")
+    parser.add_argument(
+        "--objects-dir",
+        type=Path,
+        help="a folder of OBJ/STL/PLY meshes (metres) to use instead of procedural glassware",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -34,8 +38,16 @@ def run(args: argparse.Namespace, config: Config) -> None:
         setattr(config.trajectory, field, args.views)
     meshes = load_objects_dir(args.objects_dir) if args.objects_dir else None
     configs.save_yaml(config, args.out / "config.yaml")
-    scene, views = capture_scene(args.out, config.seed, config.scene, config.trajectory, config.render,
-                                 n_objects=args.objects, meshes=meshes, progress=not args.no_progress)
+    scene, views = capture_scene(
+        args.out,
+        config.seed,
+        config.scene,
+        config.trajectory,
+        config.render,
+        n_objects=args.objects,
+        meshes=meshes,
+        progress=not args.no_progress,
+    )
     kinds = [o.kind for o in scene.objects]
     summary = {"objects": kinds, "views": len(views), "folder": str(args.out)}
     configs.atomic_write(args.out / "metrics.json", json.dumps(summary, indent=1))

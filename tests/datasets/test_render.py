@@ -27,8 +27,15 @@ def rendered():
 
 def _ray_cast(scene, camera, table_half_m):
     """z-depth and object id per pixel centre, by embree ray casts against the scene meshes."""
-    table = trimesh.Trimesh([[-table_half_m, -table_half_m, 0], [table_half_m, -table_half_m, 0],
-                             [table_half_m, table_half_m, 0], [-table_half_m, table_half_m, 0]], [[0, 1, 2], [0, 2, 3]])
+    table = trimesh.Trimesh(
+        [
+            [-table_half_m, -table_half_m, 0],
+            [table_half_m, -table_half_m, 0],
+            [table_half_m, table_half_m, 0],
+            [-table_half_m, table_half_m, 0],
+        ],
+        [[0, 1, 2], [0, 2, 3]],
+    )
     meshes = [table] + scene.world_meshes()
     everything = trimesh.util.concatenate(meshes)
     owner = np.concatenate([np.full(len(m.faces), i) for i, m in enumerate(meshes)])
@@ -86,8 +93,10 @@ def test_images_rendered_from_noisy_poses_recorded_clean(tmp_path):
         assert 0 < offset.max() <= TINY_TRAJECTORY.noise_translation_m + 1e-12
 
 
-@pytest.mark.skipif(not __import__("datasets.render", fromlist=["_llvm_works"])._llvm_works(),
-                    reason="Mitsuba's LLVM variant needs libLLVM >= 16")
+@pytest.mark.skipif(
+    not __import__("datasets.render", fromlist=["_llvm_works"])._llvm_works(),
+    reason="Mitsuba's LLVM variant needs libLLVM >= 16",
+)
 def test_llvm_variant_agrees_with_scalar(rendered):
     scene, views = rendered
     rng = np.random.default_rng(0)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from datasets.scene import SceneConfig, compose_scene, fcl_object, in_collision, stable_poses
 from datasets.objects import make_glassware
+from datasets.scene import SceneConfig, compose_scene, fcl_object, in_collision, stable_poses
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -72,7 +72,9 @@ def test_bad_poses_are_clear_errors(tmp_path):
     bad[0, 0] = np.nan
     with pytest.raises(InputError, match="NaN"):
         Camera(K, bad, 10, 10)
-    (tmp_path / "transforms.json").write_text('{"fl_x": 10, "w": 4, "h": 4, "frames": [{"file_path": "a.png", "transform_matrix": [[1]]}]}')
+    (tmp_path / "transforms.json").write_text(
+        '{"fl_x": 10, "w": 4, "h": 4, "frames": [{"file_path": "a.png", "transform_matrix": [[1]]}]}'
+    )
     with pytest.raises(InputError, match="frame 0"):
         read_capture(tmp_path)
     with pytest.raises(InputError, match="no transforms.json"):

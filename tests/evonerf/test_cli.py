@@ -26,9 +26,29 @@ def test_option_help_comes_from_config_docstrings(capsys):
 
 def test_scene_render_smoke(tmp_path):
     out = tmp_path / "scene"
-    code = main(["scene", "render", "--objects", "2", "--seed", "0", "--views", "3", "--out", str(out), "--no-progress",
-                 "--trajectory.width-px", "48", "--trajectory.height-px", "27", "--render.spp", "2",
-                 "--render.texture-px", "64"])
+    code = main(
+        [
+            "scene",
+            "render",
+            "--objects",
+            "2",
+            "--seed",
+            "0",
+            "--views",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--trajectory.width-px",
+            "48",
+            "--trajectory.height-px",
+            "27",
+            "--render.spp",
+            "2",
+            "--render.texture-px",
+            "64",
+        ]
+    )
     assert code == 0
     saved = yaml.safe_load((out / "config.yaml").read_text())
     assert saved["trajectory"]["width_px"] == 48 and saved["trajectory"]["n_views"] == 3
@@ -41,11 +61,17 @@ def test_scene_render_smoke(tmp_path):
 def test_bad_config_is_one_clear_message(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("render:\n  sppp: 3\n")
-    result = subprocess.run([sys.executable, "-m", "evonerf", "scene", "render", "--out", str(tmp_path / "o"),
-                             "--config", str(bad)], capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "evonerf", "scene", "render", "--out", str(tmp_path / "o"), "--config", str(bad)],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 2
     assert "unknown config key 'render.sppp'; did you mean 'render.spp'?" in result.stderr
     assert "Traceback" not in result.stderr
-    wrong_type = subprocess.run([sys.executable, "-m", "evonerf", "scene", "render", "--out", str(tmp_path / "o"),
-                                 "--render.spp", "many"], capture_output=True, text=True)
+    wrong_type = subprocess.run(
+        [sys.executable, "-m", "evonerf", "scene", "render", "--out", str(tmp_path / "o"), "--render.spp", "many"],
+        capture_output=True,
+        text=True,
+    )
     assert wrong_type.returncode != 0 and "Traceback" not in wrong_type.stderr

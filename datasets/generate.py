@@ -1,0 +1,284 @@
+"""`evonerf dataset generate`: the synthetic glass dataset, one independent seeded scene at a time.
+
+Per scene (Evo-NeRF B): compose 1–3 objects, label grasps, render the capture views with pose noise,
+fit a NeRF for 1000 steps, render its top-down heightmap at transmittance 0.9 beside the ray-cast
+ground truth, project the labels, write the record. Scenes run in parallel on local processes or
+on a Ray cluster; `index.jsonl` makes a killed run resumable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+import configs
+from configs import InputError
+from datasets import format as fmt
+
+__all__ = ["DatasetConfig", "scene_seed", "scene_split", "generate_scene", "generate", "STAGES"]
+
+log = logging.getLogger(__name__)
+
+STAGES = ("compose", "labels", "render", "nerf", "write")
+PREVIEW_VIEWS = 4
+"""Capture views kept in each record (uint8 RGB) so `evonerf dataset show` can draw what the NeRF saw."""
+
+
+@dataclass
+class DatasetConfig:
+    """How the Rad-Net dataset is generated."""
+
+    n_views: int = 52
+    """capture views rendered per scene — 52 recorded views, Evo-NeRF B (which rendered fewer); 24 in the cpu preset"""
+    nerf_steps: int = 1000
+    """NeRF training steps per scene — 1000, Evo-NeRF B"""
+    depth_source: Literal["nerf", "gt"] = "nerf"
+    """nerf: NeRF heightmaps beside ground truth; gt: ground truth only (fast, for ablations)"""
+    test_fraction: float = 237 / 8667
+    """share of scenes held out as the test split — 237 of 8667, Evo-NeRF B"""
+    threads_per_scene: int = 1
+    """torch threads a scene uses; results are identical for the same value on any backend (our choice)"""
+
+
+def scene_seed(dataset_seed: int, index: int) -> int:
+    """The seed of scene `index`: independent of every other scene, of the backend and of worker count."""
+    return int(np.random.SeedSequence([dataset_seed, index]).generate_state(1)[0])
+
+
+def scene_split(dataset_seed: int, index: int, test_fraction: float) -> str:
+    """`test` or `train`, fixed by the dataset seed and scene index alone, so splits never mix."""
+    draw = np.random.default_rng(np.random.SeedSequence([dataset_seed, index, 1])).random()
+    return "test" if draw < test_fraction else "train"
+
+
+@contextmanager
+def _timed(seconds: dict[str, float], stage: str) -> Iterator[None]:
+    """Record the seconds a stage takes into `seconds[stage]`."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        seconds[stage] = round(time.perf_counter() - start, 4)
+
+
+def _nerf_heightmap(views, clean_poses, config, seed: int) -> np.ndarray:
+    """Fit a NeRF on the views (recorded clean poses, refined while training) and render its heightmap."""
+    from evonerf.nerf.trainer import NeRFTrainer
+    from radnet.heightmap import HeightmapSpec
+
+    trainer = NeRFTrainer(config.nerf, device=config.device, seed=seed)
+    for view, T_world_cam in zip(views, clean_poses):
+        trainer.add_frame(view.rgb, T_world_cam, view.camera.K)
+    trainer.train(config.dataset.nerf_steps, progress=False)
+    return trainer.render_heightmap(HeightmapSpec.from_config(config.heightmap))
+
+
+def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir: str | None = None) -> dict:
+    """Make and write scene `index` of the dataset at `root`; returns its `index.jsonl` line.
+
+    A scene that fails returns a line with `"status": "failed"` and the error instead of raising, so
+    one bad scene never stops a long run. Arguments are plain data so the call travels to any worker.
+    """
+    import numba
+    import torch
+
+    from datasets.capture import render_capture
+    from datasets.heightmap import gt_heightmap
+    from datasets.labels import label_scene
+    from datasets.objects import load_objects_dir
+    from datasets.render import sample_look
+    from datasets.scene import compose_scene
+    from evonerf.config import Config
+    from radnet.heightmap import HeightmapSpec
+
+    config = configs.from_dict(Config, config_data)
+    # Fix both thread pools: parallel float sums depend on how work is split, and Ray pins its own.
+    torch.set_num_threads(config.dataset.threads_per_scene)
+    numba.set_num_threads(min(config.dataset.threads_per_scene, numba.config.NUMBA_NUM_THREADS))
+    seed = scene_seed(config.seed, index)
+    # Each stage draws from its own stream, so skipping one (depth_source: gt) leaves the others unchanged.
+    compose_seq, label_seq, render_seq, nerf_seq = np.random.SeedSequence(seed).spawn(4)
+    entry = {
+        "id": fmt.scene_id(index),
+        "split": scene_split(config.seed, index, config.dataset.test_fraction),
+        "file": fmt.scene_file(index),
+        "seed": seed,
+    }
+    seconds: dict[str, float] = {}
+    try:
+        with _timed(seconds, "compose"):
+            meshes = load_objects_dir(objects_dir) if objects_dir else None
+            compose_rng = np.random.default_rng(compose_seq)
+            scene = compose_scene(config.scene, compose_rng, meshes=meshes)
+            look = sample_look(scene, config.render, compose_rng)
+        spec = HeightmapSpec.from_config(config.heightmap)
+        with _timed(seconds, "labels"):
+            grasps, quality = label_scene(scene, np.random.default_rng(label_seq), config.grasps, spec)
+        arrays = {"heightmap_gt": gt_heightmap(scene, spec, config.nerf.depth_max_height_m)}
+        if config.dataset.depth_source == "nerf":
+            trajectory = dataclasses.replace(config.trajectory, n_views=config.dataset.n_views)
+            with _timed(seconds, "render"):
+                views, clean = render_capture(
+                    scene, look, trajectory, config.render, np.random.default_rng(render_seq), progress=False
+                )
+            with _timed(seconds, "nerf"):
+                arrays["heightmap_nerf"] = _nerf_heightmap(views, clean, config, int(nerf_seq.generate_state(1)[0]))
+            picks = np.linspace(0, len(views) - 1, min(PREVIEW_VIEWS, len(views))).round().astype(int)
+            arrays["preview_rgb"] = np.stack([np.rint(views[i].rgb * 255).astype(np.uint8) for i in picks])
+        with _timed(seconds, "write"):
+            arrays.update(grasps=grasps.astype(np.float32), quality=quality.astype(np.float32))
+            meta = {
+                "seed": seed,
+                "metres_per_px": spec.metres_per_px,
+                "size_px": spec.size_px,
+                "centre_xy": list(spec.centre_xy),
+                "depth_source": config.dataset.depth_source,
+                "objects": [
+                    {
+                        "object_id": o.object_id,
+                        "kind": o.kind,
+                        "stable_pose": o.stable_pose,
+                        "T_world_obj": np.asarray(o.T_world_obj).tolist(),
+                    }
+                    for o in scene.objects
+                ],
+                "camera": {
+                    "trajectory": config.trajectory.kind,
+                    "n_views": config.dataset.n_views,
+                    "width_px": config.trajectory.width_px,
+                    "height_px": config.trajectory.height_px,
+                },
+            }
+            fmt.write_scene(root, index, arrays, meta)
+        entry.update(
+            status="ok",
+            n_objects=len(scene.objects),
+            kinds=[o.kind for o in scene.objects],
+            n_grasps=int(len(quality)),
+            mean_quality=round(float(quality.mean()), 4) if len(quality) else 0.0,
+        )
+    except Exception as error:  # recorded in the index with its cause, never silently dropped
+        log.debug("scene %d failed:\n%s", index, traceback.format_exc())
+        entry.update(status="failed", error=f"{type(error).__name__}: {error}")
+    entry["seconds"] = seconds
+    return entry
+
+
+Job = tuple[str, int, dict, str | None]
+
+
+def _run_local(jobs: list[Job], workers: int) -> Iterator[dict]:
+    if workers <= 1:
+        for job in jobs:
+            yield generate_scene(*job)
+        return
+    # spawn, not fork: forked torch/numba thread pools can deadlock in the child.
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        for future in as_completed([pool.submit(generate_scene, *job) for job in jobs]):
+            yield future.result()
+
+
+def _run_ray(jobs: list[Job], address: str | None, threads: int) -> Iterator[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--backend ray needs Ray: pip install 'evonerf[ray]'") from None
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    remote = ray.remote(num_cpus=threads)(generate_scene)
+    pending = [remote.remote(*job) for job in jobs]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+def _statistics(entries: dict[str, dict]) -> dict:
+    ok = [e for e in entries.values() if e["status"] == "ok"]
+    seconds = {
+        s: round(float(np.mean([e["seconds"][s] for e in ok if s in e["seconds"]])), 3)
+        for s in STAGES
+        if any(s in e["seconds"] for e in ok)
+    }
+    return {
+        "counts": {"ok": len(ok), "failed": sum(e["status"] == "failed" for e in entries.values())},
+        "splits": {split: sum(e["split"] == split for e in ok) for split in ("train", "test")},
+        "seconds_per_stage": seconds,
+        "labels": {
+            "grasps_per_scene": round(float(np.mean([e["n_grasps"] for e in ok])), 2) if ok else 0.0,
+            "mean_quality": round(float(np.mean([e["mean_quality"] for e in ok])), 4) if ok else 0.0,
+            "objects_per_scene": round(float(np.mean([e["n_objects"] for e in ok])), 3) if ok else 0.0,
+        },
+    }
+
+
+def generate(
+    root: str | Path,
+    n_scenes: int,
+    config,
+    workers: int = 1,
+    backend: Literal["local", "ray"] = "local",
+    address: str | None = None,
+    retry_failed: bool = False,
+    objects_dir: str | Path | None = None,
+    progress: bool = True,
+    on_entry: Callable[[dict], None] | None = None,
+) -> dict:
+    """Generate (or resume) a dataset of `n_scenes` scenes at `root`; returns the statistics.
+
+    Scenes already complete in `index.jsonl` are skipped, unfinished ones are redone, failed ones are
+    retried only with `retry_failed`. Resuming with a different config is refused.
+    """
+    root = Path(root)
+    if n_scenes < 1:
+        raise InputError(f"--scenes must be at least 1, got {n_scenes}")
+    config_data = configs.to_dict(config)
+    info_path = root / "dataset.yaml"
+    if info_path.is_file():
+        previous = yaml.safe_load(info_path.read_text()) or {}
+        if previous.get("config") != config_data:
+            raise InputError(
+                f"{root} holds a dataset made with another config; resume with the same options or use a new --out"
+            )
+    (root / "scenes").mkdir(parents=True, exist_ok=True)
+    configs.save_yaml(config, root / "config.yaml")
+    info = {"version": fmt.FORMAT_VERSION, "scenes_requested": n_scenes, "config": config_data}
+    configs.atomic_write(info_path, yaml.safe_dump(info, sort_keys=False))
+
+    latest = fmt.latest_index(root)
+    todo = []
+    for i in range(n_scenes):
+        status = latest.get(fmt.scene_id(i), {}).get("status")
+        done = status == "ok" and (root / fmt.scene_file(i)).is_file()
+        if not done and (status != "failed" or retry_failed):
+            todo.append(i)
+    jobs = [(str(root), i, config_data, str(objects_dir) if objects_dir else None) for i in todo]
+    log.info("%s: %d of %d scenes to make", root, len(jobs), n_scenes)
+    runner = (
+        _run_ray(jobs, address, config.dataset.threads_per_scene) if backend == "ray" else _run_local(jobs, workers)
+    )
+    with tqdm(total=n_scenes, initial=n_scenes - len(jobs), desc="scenes", unit="scene", disable=not progress) as bar:
+        for entry in runner:
+            fmt.append_index(root, entry)
+            if on_entry is not None:
+                on_entry(entry)
+            if entry["status"] == "failed":
+                log.warning("scene %s failed: %s", entry["id"], entry["error"])
+            bar.update(1)
+    entries = fmt.compact_index(root)
+    stats = _statistics(entries)
+    info.update(stats)
+    configs.atomic_write(info_path, yaml.safe_dump(info, sort_keys=False))
+    return stats
