@@ -7,9 +7,8 @@ of this process's CPU time, the figure to read on a busy machine; the code is si
 `robust_wrench_resistance` one grasp at a time. `seconds_label_object` labels one procedural
 object on 10 stable poses × 1000 grasps (the Evo-NeRF B numbers, the config defaults).
 
-    .venv/bin/python -P bench/grasps.py [--kind wineglass] [--seed 0]
+    .venv/bin/python -m bench.grasps [--kind wineglass] [--seed 0]
 
-(-P keeps bench/ off the import path, where bench/radnet.py would shadow the radnet package.)
 """
 
 from __future__ import annotations

@@ -3,27 +3,22 @@
 Prints one JSON object: `infer_ms` (median of `predict` with k=1 on the exported net: location map, NMS,
 one rotation patch), `infer_equivariant_ms` (the same on the e2cnn modules), `train_samples_per_s`
 (heightmaps per second of a location + rotation training step at batch 32 / 64) and the preset used.
-Usage: .venv/bin/python bench/radnet.py [--preset cpu|paper] [--repeats N]
+Usage: .venv/bin/python -m bench.radnet [--preset cpu|paper] [--repeats N]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
-# This script is named like the package it measures; keep its own folder from shadowing `radnet`.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import numpy as np
+import torch
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-import configs  # noqa: E402
-from evonerf.config import Config  # noqa: E402
-from radnet import RadNet  # noqa: E402
-from radnet.inference import extract_patches, predict  # noqa: E402
+import configs
+from evonerf.config import Config
+from radnet import RadNet
+from radnet.inference import extract_patches, predict
 
 
 def _median_ms(fn, repeats: int) -> float:

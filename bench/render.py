@@ -1,6 +1,6 @@
 """Rendering speed: seconds per view at the cpu preset and seconds to compose a 3-object scene.
 
-Usage: python bench/render.py [--views 10] [--variant scalar_rgb|llvm_ad_rgb|auto]
+Usage: python -m bench.render [--views 10] [--variant scalar_rgb|llvm_ad_rgb|auto]
 Prints one JSON object.
 """
 

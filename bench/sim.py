@@ -1,8 +1,7 @@
 """Speed of the pybullet simulator: V-HACD per glassware kind (cold cache), world build, one grasp.
 
 Prints one JSON object: seconds of wall time per decomposition and per grasp execution, and the
-simulated seconds a grasp takes. Run: `.venv/bin/python -P bench/sim.py [--repeats N]` (-P: a
-bench script named like a package, bench/radnet.py, must not shadow it).
+simulated seconds a grasp takes. Run: `.venv/bin/python -m bench.sim [--repeats N]`.
 """
 
 from __future__ import annotations
