@@ -127,7 +127,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
         spec = HeightmapSpec.from_config(config.heightmap)
         with _timed(seconds, "labels"):
             grasps, quality = label_scene(scene, np.random.default_rng(label_seq), config.grasps, spec)
-        arrays = {"heightmap_gt": gt_heightmap(scene, spec, config.nerf.depth_max_height_m)}
+        arrays: dict[str, np.ndarray] = {}
         if config.dataset.depth_source == "nerf":
             trajectory = dataclasses.replace(config.trajectory, n_views=config.dataset.n_views)
             with _timed(seconds, "render"):
@@ -138,7 +138,8 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
                 arrays["heightmap_nerf"] = _nerf_heightmap(views, clean, config, int(nerf_seq.generate_state(1)[0]))
             picks = np.linspace(0, len(views) - 1, min(PREVIEW_VIEWS, len(views))).round().astype(int)
             arrays["preview_rgb"] = np.stack([np.rint(views[i].rgb * 255).astype(np.uint8) for i in picks])
-        with _timed(seconds, "write"):
+        with _timed(seconds, "write"):  # the ground-truth heightmap, then the record
+            arrays["heightmap_gt"] = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
             arrays.update(grasps=grasps.astype(np.float32), quality=quality.astype(np.float32))
             meta = {
                 "seed": seed,
