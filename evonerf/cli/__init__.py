@@ -1,7 +1,8 @@
 """The single `evonerf` console script: one subcommand per job, options generated from configs.
 
 Each command lives in its own module of this package with `COMMAND` (its words), `HELP`,
-`SECTIONS` (the config sections it reads), `add_arguments(parser)` and `run(args, config)`.
+`SECTIONS` (the config sections it reads), `add_arguments(parser)` and `run(args, config)`, and
+optionally `PRESET_LAYERS`: shipped presets laid over --preset for that command (training's recipe).
 """
 
 from __future__ import annotations
@@ -55,9 +56,11 @@ def add_config_options(parser: argparse.ArgumentParser, sections: tuple[str, ...
         )
 
 
-def config_from_args(args: argparse.Namespace) -> Config:
-    """The resolved config: defaults, preset, --config file, then command-line options."""
+def config_from_args(args: argparse.Namespace, layers: tuple[str, ...] = ()) -> Config:
+    """The resolved config: defaults, --preset, the command's own preset `layers`, --config, then options."""
     data = configs.load_preset(args.preset)
+    for layer in layers:
+        data = configs.merge(data, configs.load_preset(layer))
     if args.config is not None:
         data = configs.merge(data, configs.load_preset(args.config))
     overrides: dict = {}
@@ -96,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
     try:
-        config = config_from_args(args)
+        config = config_from_args(args, getattr(args.command, "PRESET_LAYERS", ()))
         args.command.run(args, config)
     except (InputError, FileNotFoundError) as error:
         print(f"evonerf: error: {error}", file=sys.stderr)

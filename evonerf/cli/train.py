@@ -18,8 +18,8 @@ GROUP_HELP = ""
 HELP = "train Rad-Net (C8 location U-Net + C16/C2 rotation net) on a dataset folder"
 SECTIONS = ("radnet", "train", "predict", "heightmap")
 
-TRAINING_PRESET = "radnet"
-"""The shipped preset laid over --preset for training: configs/radnet.yaml."""
+PRESET_LAYERS = ("radnet",)
+"""The training recipe configs/radnet.yaml (Evo-NeRF C.3), laid over --preset before --config and options."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,26 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def training_config(args: argparse.Namespace) -> Config:
-    """The resolved config of a training run: defaults < preset < radnet.yaml < --config < options."""
-    data = configs.merge(configs.load_preset(args.preset), configs.load_preset(TRAINING_PRESET))
-    if getattr(args, "config", None) is not None:
-        data = configs.merge(data, configs.load_preset(args.config))
-    overrides: dict = {}
-    for dest, value in vars(args).items():
-        if dest.startswith("cfg:"):
-            node = overrides
-            *parents, leaf = dest[4:].split(".")
-            for part in parents:
-                node = node.setdefault(part, {})
-            node[leaf] = value
-    return configs.from_dict(Config, configs.merge(data, overrides))
-
-
 def run(args: argparse.Namespace, config: Config) -> None:
     from train.fit import fit  # Lightning loads only when a training run starts
 
-    config = training_config(args)
     args.out.mkdir(parents=True, exist_ok=True)
     configs.save_yaml(config, args.out / "config.yaml")
     result = fit(config, args.data, args.out, preset=str(args.preset), progress=not args.no_progress)
