@@ -26,7 +26,10 @@ class RadNetConfig:
     Evo-NeRF C.2"""
     rotation_widths: tuple[int, ...] = (8, 16, 16, 32)
     """regular C16 fields (×16 channels) of the rotation ResNet's four residual blocks (stem conv + 4 × 2 convs =
-    9 layers, Evo-NeRF C.2); each block after the first halves the resolution — our choice of widths"""
+    9 layers, Evo-NeRF C.2) — our choice of widths"""
+    rotation_halvings: int = 2
+    """how many of the last rotation blocks start with an anti-aliased halving of the resolution (8×8 deepest
+    map for a 32 px patch); more halvings break the approximate 45° equivariance — our choice"""
     patch_px: int = 32
     """side of the square patch the rotation net reads, centred on the chosen pixel, pixels — our choice
     (14.4 cm at 4.5 mm/px, wider than the largest cup); pooling makes other sizes work (Evo-NeRF C.2)"""

@@ -1,7 +1,17 @@
 """Equivariant building blocks shared by both nets, and `export_module` to plain torch layers.
 
 Blocks work on e2cnn `GeometricTensor`s; their forward code only adds, concatenates and calls children,
-so the same code runs on plain tensors once every e2cnn child is swapped for its `export()`.
+so the same code runs on plain tensors once every e2cnn child is swapped for its `export()`. `BlurPool` and
+`DiscPool` are plain modules that accept both (they act on each channel alike, so they commute with any
+permutation of channels within a field and are equivariant for every field type built of regular fields).
+
+Why they exist: e2cnn nets are exactly equivariant only to the rotations that map the pixel grid onto itself
+(multiples of 90°). For a 45° (or 22.5°) turn they are equivariant only as far as every layer approximates a
+continuous-space operation: smooth features sampled finely enough that the steerable 3×3 filters act like
+isotropic differential operators. A 2×2 max pool is not isotropic and aliases; several halvings leave a 4×4 map
+of a 32 px patch, on which a 45° turn means nothing; and averaging over the square (whose corners a 45° turn
+swaps for content from outside) is not rotation invariant. `BlurPool` (binomial low-pass, centre-preserving
+stride 2) and `DiscPool` (average over the inscribed disc) replace those.
 """
 
 from __future__ import annotations
@@ -9,10 +19,11 @@ from __future__ import annotations
 import copy
 
 import torch
+import torch.nn.functional as F
 from e2cnn import nn as enn
 from torch import nn
 
-__all__ = ["conv", "ResBlock", "cat", "export_module"]
+__all__ = ["conv", "ResBlock", "BlurPool", "DiscPool", "disc_weights", "cat", "export_module"]
 
 
 def conv(in_type: enn.FieldType, out_type: enn.FieldType, kernel_size: int = 3, bias: bool = False) -> enn.R2Conv:
@@ -38,6 +49,52 @@ class ResBlock(nn.Module):
 
     def forward(self, x):
         return self.act(self.body(x) + self.shortcut(x))
+
+
+def disc_weights(size: int, device: torch.device | None = None) -> torch.Tensor:
+    """(size, size) float32: 1 inside the disc inscribed in the square, 0 outside, a 1 px linear ramp between."""
+    c = torch.arange(size, dtype=torch.float32, device=device) - (size - 1) / 2
+    radius = torch.hypot(c[:, None], c[None, :])
+    return (size / 2 - radius).clamp(0.0, 1.0)
+
+
+def _wrap(tensor: torch.Tensor, like) -> torch.Tensor | enn.GeometricTensor:
+    return enn.GeometricTensor(tensor, like.type) if isinstance(like, enn.GeometricTensor) else tensor
+
+
+class BlurPool(nn.Module):
+    """Anti-aliased halving: a separable binomial low-pass [1, 5, 10, 10, 5, 1]/32 with stride 2, per channel.
+
+    The even-length filter keeps the image centre where it was (output pixel i is centred on input pixels
+    2i, 2i + 1, like a 2×2 pool), so a rotation about the patch centre stays a rotation about the centre.
+    Zero padding, so an all-zero background stays zero. (An odd side shifts the centre by half a pixel.)
+    """
+
+    TAPS = (1.0, 5.0, 10.0, 10.0, 5.0, 1.0)
+
+    def __init__(self):
+        super().__init__()
+        taps = torch.tensor(self.TAPS) / sum(self.TAPS)
+        self.register_buffer("kernel", (taps[:, None] * taps[None, :])[None, None], persistent=False)
+        self.pad = (len(self.TAPS) - 2) // 2
+
+    def forward(self, x):
+        t = x.tensor if isinstance(x, enn.GeometricTensor) else x
+        c = t.shape[1]
+        y = F.conv2d(t, self.kernel.expand(c, 1, -1, -1), stride=2, padding=self.pad, groups=c)
+        return _wrap(y, x)
+
+
+class DiscPool(nn.Module):
+    """Average of each channel over the disc inscribed in the (square) map (`disc_weights`): (B, C, 1, 1).
+
+    Unlike a mean over the square it is invariant to turning the map by any angle about its centre.
+    """
+
+    def forward(self, x):
+        t = x.tensor if isinstance(x, enn.GeometricTensor) else x
+        w = disc_weights(t.shape[-1], t.device).to(t.dtype)
+        return _wrap((t * (w / w.sum())).sum(dim=(-2, -1), keepdim=True), x)
 
 
 def cat(a, b):

@@ -25,8 +25,9 @@ from radnet.rotation import RotationNet
 
 __all__ = ["RadNet", "CHECKPOINT_VERSION", "checkpoint_payload", "weights_state", "save", "load"]
 
-CHECKPOINT_VERSION = 1
-"""Version of the `radnet` entry of a checkpoint; bumped when its meaning changes."""
+CHECKPOINT_VERSION = 2
+"""Version of the `radnet` entry of a checkpoint; bumped when its meaning changes (2: blur-pooled, disc-cut
+rotation net)."""
 
 _CACHED = ("filter", "expanded_bias")
 

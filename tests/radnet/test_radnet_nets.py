@@ -59,24 +59,61 @@ def test_rotation_bins_shift_by_four_for_90_degrees(net):
     assert r.std() > 1e-4
 
 
-def test_45_degree_turn_is_approximately_equivariant(net):
-    # scipy.ndimage.rotate(+45°) turns the image counter-clockwise as imshow shows it, i.e. the world by +45°.
-    # The 45° turn does not map the pixel grid onto itself, so equivariance is approximate: on a smooth
-    # heightmap the location map of the turned input is within 35 % of the map's range of the turned map
-    # (inner disc, away from the border). (The untrained rotation net's bins are NOT close to a 2-bin shift at
-    # 45°: its 3×3 filters and 2×2 pools are far from 22.5°-steerable; only the exact 90° check is asserted.)
-    rng = np.random.default_rng(7)
-    h = ndimage.gaussian_filter(rng.random((32, 32)), 4.0)
+def _smooth_disc(size: int, rng: np.random.Generator, sigma: float, radius: float) -> np.ndarray:
+    """Gaussian-filtered noise, zero mean and unit std, faded to zero over 4 px outside `radius` (pixels)."""
+    h = ndimage.gaussian_filter(rng.random((size, size)), sigma)
+    v, u = np.mgrid[:size, :size] - (size - 1) / 2
+    return (h - h.mean()) / h.std() * np.clip(radius - np.hypot(u, v), 0, 4) / 4
+
+
+def _turn45(h: np.ndarray) -> torch.Tensor:
+    # scipy.ndimage.rotate(+45°) turns the image counter-clockwise as imshow shows it, i.e. the world by +45°
+    return torch.tensor(ndimage.rotate(h, 45, reshape=False, order=3), dtype=torch.float32)[None, None]
+
+
+def test_45_degree_turn_rotates_the_location_map_approximately(net):
+    # A 45° turn does not map the pixel grid onto itself, so equivariance is approximate. Tolerance, from
+    # 4 net seeds × 3 heightmaps (BlurPool halvings): error / map range median 0.08, worst 0.39 (2×2 max pools:
+    # median 0.16, worst 0.45). Asserted on this net's 3 heightmaps: each < 0.45, median < 0.25 (max pools: 0.37).
     v, u = np.mgrid[:32, :32] - 15.5
-    h = ((h - h.mean()) / h.std() * 0.03 + 0.05) * np.clip(12.8 - np.hypot(u, v), 0, 4) / 4
-    x = torch.tensor(h, dtype=torch.float32)[None, None]
-    x45 = torch.tensor(ndimage.rotate(h, 45, reshape=False, order=3), dtype=torch.float32)[None, None]
-    with torch.no_grad():
-        y, y45 = net.location(x)[0, 0].numpy(), net.location(x45)[0, 0].numpy()
-    inner = (u**2 + v**2) < 9.6**2
-    error = np.abs(ndimage.rotate(y, 45, reshape=False, order=3) - y45)[inner].max()
-    assert error < 0.35 * np.ptp(y[inner])
-    assert error < 0.5 * np.abs(np.rot90(y) - y45)[inner].max()  # much closer than a wrong (90°) answer
+    inner = (u**2 + v**2) < 9.6**2  # away from the border, where the turned map has no counterpart
+    ratios = []
+    for seed in (7, 8, 9):
+        h = ndimage.gaussian_filter(np.random.default_rng(seed).random((32, 32)), 4.0)
+        h = ((h - h.mean()) / h.std() * 0.03 + 0.05) * np.clip(12.8 - np.hypot(u, v), 0, 4) / 4  # a 5 cm mound
+        x = torch.tensor(h, dtype=torch.float32)[None, None]
+        with torch.no_grad():
+            y, y45 = net.location(x)[0, 0].numpy(), net.location(_turn45(h))[0, 0].numpy()
+        error = np.abs(ndimage.rotate(y, 45, reshape=False, order=3) - y45)[inner].max()
+        assert error < 0.5 * np.abs(np.rot90(y) - y45)[inner].max()  # much closer than a wrong (90°) answer
+        ratios.append(error / np.ptp(y[inner]))
+    assert max(ratios) < 0.45 and np.median(ratios) < 0.25, ratios
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_45_degree_turn_rolls_the_rotation_bins_by_two_approximately(seed):
+    # Freshly initialised nets (batch norm = identity, so a zero background stays zero and zero padding adds no
+    # square-shaped border response; batch-norm statistics fitted to non-zero-mean inputs do add one and can
+    # spoil the 45° check: 1–10 of 10 over seeds). Measured on 10 smooth patches (σ 3 px, disc of radius 14 px)
+    # for net seeds 0–3: the 2-bin roll was the nearest of the 8 rolls for 10, 9, 10, 8 of 10 patches; its
+    # error, max over bins / the bins' range, had medians 0.21, 0.17, 0.15, 0.23 and worst cases 0.53–0.89.
+    # (2×2 max pools to a 4×4 map and a square mean: nearest for ~5 of 10, median error ~0.7.)
+    # Asserted: nearest in ≥ 8 of 10 patches, median error < 0.35.
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        model = RadNet(SMALL).eval()
+    rng = np.random.default_rng(7)
+    hits, errors = 0, []
+    for _ in range(10):
+        h = _smooth_disc(32, rng, 3.0, 14.0) * model.config.height_scale_m
+        x = torch.tensor(h, dtype=torch.float32)[None, None]
+        with torch.no_grad():
+            r, r45 = model.rotation(x)[0].numpy(), model.rotation(_turn45(h))[0].numpy()
+        d = np.array([np.abs(np.roll(r, k) - r45).max() for k in range(8)]) / np.ptp(r)
+        hits += int(np.argmin(d) == 2)
+        errors.append(d[2])
+    assert hits >= 8, (hits, np.round(errors, 2))
+    assert np.median(errors) < 0.35, np.round(errors, 2)
 
 
 def test_bins_and_angles_agree():
