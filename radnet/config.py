@@ -49,7 +49,9 @@ class PredictConfig:
     """heights above this are clipped to it (floaters), metres — 0.35, Evo-NeRF C.1"""
     grasp_depth_m: float = 0.02
     """the grasp centre sits this far below the surface seen at the pixel, metres — our choice"""
-    min_grasp_z_m: float = 0.005
-    """lowest grasp centre above the table, metres — our choice (the fingers must not hit the table)"""
-    gripper_width_m: float = 0.08
-    """jaw opening of every returned grasp, metres — our choice (a typical parallel-jaw stroke)"""
+    min_grasp_z_m: float = 0.012
+    """lowest grasp centre above the table, metres — half the 20 mm finger pad + 2 mm clearance, so fingertips
+    stay off the table; matches the project's YuMi-like gripper (`datasets.gripper.GripperConfig`)"""
+    gripper_width_m: float = 0.05
+    """jaw opening of every returned grasp, metres — the 50 mm stroke of the project's YuMi-like gripper
+    (`datasets.gripper.GripperConfig`; radnet does not import datasets, so keep the two in step)"""

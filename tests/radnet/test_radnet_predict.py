@@ -54,6 +54,7 @@ def test_predict_returns_world_grasps_on_objects_only(net):
         assert 0.0 <= g.confidence <= 1.0
         assert 0.0 <= g.theta < math.pi
         assert g.z == pytest.approx(0.08 - 0.02)
+        assert g.width == pytest.approx(0.05)  # the 50 mm stroke of the project's gripper
     assert [g.confidence for g in grasps] == sorted((g.confidence for g in grasps), reverse=True)
     assert radnet.predict(net, np.full((32, 32), np.nan, dtype=np.float32), 0.01) == []
 
@@ -63,3 +64,9 @@ def test_predict_errors(net):
         radnet.predict(net, np.zeros((32, 16), dtype=np.float32), 0.01)
     with pytest.raises(InputError, match="multiple of 2"):
         radnet.predict(net, np.zeros((31, 31), dtype=np.float32), 0.01)
+
+
+def test_grasp_defaults_fit_the_gripper():
+    config = radnet.PredictConfig()
+    assert config.gripper_width_m <= 0.05  # datasets.gripper.GripperConfig.max_width_m (radnet must not import it)
+    assert config.min_grasp_z_m >= 0.02 / 2  # half the 20 mm finger pad: fingertips stay off the table
