@@ -81,7 +81,7 @@ class BlurPool(nn.Module):
     def forward(self, x):
         t = x.tensor if isinstance(x, enn.GeometricTensor) else x
         c = t.shape[1]
-        y = F.conv2d(t, self.kernel.expand(c, 1, -1, -1), stride=2, padding=self.pad, groups=c)
+        y = F.conv2d(t, self.kernel.expand(c, 1, -1, -1).contiguous(), stride=2, padding=self.pad, groups=c)
         return _wrap(y, x)
 
 
