@@ -19,6 +19,8 @@ SMALL = dataclasses.replace(
     max_samples_per_batch=12288,
     tv_points=512,
     render_chunk_rays=2048,
+    tv_weight=0.0,  # as the cpu preset: the paper's TV weight keeps the whole box foggy in a few hundred steps
+    random_background=False,
 )
 
 
@@ -36,15 +38,12 @@ def fitted():
     return trainer, cameras[1], views[1]
 
 
-@pytest.mark.xfail(
-    reason="open: after 300 small steps held-in views are not yet 3 dB better than their mean colour", strict=False
-)
 def test_tiny_scene_reaches_a_psnr_floor(fitted):
     trainer, camera, (image, _) = fitted
     out = trainer.render(camera)
     mse = float(((out["rgb"] - image) ** 2).mean())
     mse_flat = float(((image.mean((0, 1)) - image) ** 2).mean())  # the best constant colour
-    assert 10 * np.log10(mse_flat / mse) > 3.0
+    assert 10 * np.log10(mse_flat / mse) > 5.0  # 7.0 dB measured; a fog that only matches the mean gains ~0
     assert trainer.n_frames == 24 and trainer.step == 300
 
 
