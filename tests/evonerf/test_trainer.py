@@ -101,3 +101,13 @@ def test_trainer_runs_on_cuda():
     trainer.add_frame(image, camera.T_world_cam, camera.K)
     trainer.train(3)
     assert trainer.field.encoding.table.device.type == "cuda" and trainer.grid.values.device.type == "cuda"
+
+
+@pytest.mark.xfail(
+    strict=True, reason="issue 4 open: the trained field keeps a σ≈2/m fog, so 0.9-transmittance depth ends early"
+)
+def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
+    """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface."""
+    trainer, camera, (_, depth_gt) = fitted
+    err = np.abs(trainer.render_depth(camera) - depth_gt)[np.isfinite(depth_gt)]
+    assert np.nanmedian(err) < 0.02
