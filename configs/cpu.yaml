@@ -14,7 +14,7 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160Ã
   max_samples_per_batch: 32768
   tv_points: 4096
   tv_weight: 0.0               # at 15/N (paper) the TV gradients swamp Adam's moments and fog never clears (measured)
-  random_background: false     # on, it pushes every ray opaque at once and the opacity lands in front of each camera
+  background: learned          # random pushes every ray opaque at once (fog in front of each camera); the sky and far table need a colour
   render_chunk_rays: 4096
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did

@@ -6,6 +6,7 @@ Kept free of heavy imports so `evonerf.config` loads fast; the engine modules im
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 __all__ = ["NeRFConfig"]
 
@@ -78,8 +79,9 @@ class NeRFConfig:
     """cap on ray samples per step; rays are dropped beyond it — 2^18, Instant-NGP's target batch"""
     huber_delta: float = 0.1
     """threshold of the Huber photometric loss, colour units — our choice"""
-    random_background: bool = True
-    """composite a random background colour behind each training ray — on, Instant-NGP"""
+    background: Literal["random", "black", "learned"] = "random"
+    """colour behind each training ray: random (Instant-NGP, for images with alpha), black, or learned from the
+    view direction (for RGB captures whose sky and far table lie outside the scene box)"""
     tv_points: int = 256000
     """TV-regularisation points per step — 256000, Evo-NeRF A.3"""
     tv_min_density: float = 0.01

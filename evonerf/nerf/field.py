@@ -77,6 +77,10 @@ class SceneBox:
         return (x_world - self.lo.to(x_world.device)) / self.size_m
 
 
+BACKGROUND_SH_DEGREE = 2
+"""Spherical-harmonics degree of the learned background: a smooth sky and horizon, not a second scene."""
+
+
 class NeRFField(nn.Module):
     """σ(x) and rgb(x, d) of a scene; world-frame metres in, density (1/m) and colour in [0, 1] out."""
 
@@ -104,6 +108,8 @@ class NeRFField(nn.Module):
             width = config.color_hidden
         layers += [nn.Linear(width, 3), nn.Sigmoid()]
         self.color_mlp = nn.Sequential(*layers)
+        # What rays see once they leave the box (sky, the far table): a colour of the view direction alone.
+        self.background_head = nn.Linear(BACKGROUND_SH_DEGREE**2, 3)
         if generator is not None:  # nn.Linear's own init draws from torch's global RNG
             self._init_linear(generator)
 
@@ -119,6 +125,10 @@ class NeRFField(nn.Module):
     def _density_and_geo(self, x_world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.density_mlp(self.encoding(self.box.normalise(x_world)))
         return trunc_exp(h[:, 0]), h[:, 1:]
+
+    def background(self, dirs: torch.Tensor) -> torch.Tensor:
+        """dirs: (R, 3) unit view directions → (R, 3) colour in [0, 1] of what lies beyond the scene box."""
+        return torch.sigmoid(self.background_head(spherical_harmonics(dirs, BACKGROUND_SH_DEGREE)))
 
     def density(self, x_world: torch.Tensor) -> torch.Tensor:
         """x_world: (N, 3) metres → σ (N,) 1/m."""

@@ -204,8 +204,10 @@ class NeRFTrainer:
         weights = trans * alpha
         rgb = accumulate_along_rays(weights, ray_idx, n_rays, rgbs)
         opacity = accumulate_along_rays(weights, ray_idx, n_rays)
-        if cfg.random_background:
+        if cfg.background == "random":
             background = torch.rand(n_rays, 3, generator=self.generator, device=self.device)
+        elif cfg.background == "learned":
+            background = self.field.background(dirs)
         else:
             background = torch.zeros(n_rays, 3, device=self.device)
         rgb = rgb + (1.0 - opacity) * background
@@ -281,6 +283,8 @@ class NeRFTrainer:
                 alive, t_rgb, t_depth = alive[keep], t_rgb[keep], t_depth[keep]
                 if alive.numel() == 0:
                     break
+        if cfg.background == "learned":  # what the ray sees past the box, as in training
+            rgb = rgb + (1.0 - opacity)[:, None] * self.field.background(dirs)
         return {"rgb": rgb, "opacity": opacity, "distance": distance}
 
     def _camera_rays(self, camera: Camera) -> tuple[torch.Tensor, torch.Tensor]:

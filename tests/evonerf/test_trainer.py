@@ -20,7 +20,7 @@ SMALL = dataclasses.replace(
     tv_points=512,
     render_chunk_rays=2048,
     tv_weight=0.0,  # as the cpu preset: the paper's TV weight keeps the whole box foggy in a few hundred steps
-    random_background=False,
+    background="black",
 )
 
 
@@ -111,3 +111,17 @@ def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
     trainer, camera, (_, depth_gt) = fitted
     err = np.abs(trainer.render_depth(camera) - depth_gt)[np.isfinite(depth_gt)]
     assert np.nanmedian(err) < 0.02
+
+
+def test_learned_background_shows_where_the_box_is_empty():
+    """With no occupied cell every ray leaves the box: its colour is the learned background of its direction."""
+    camera = ring_cameras(4)[0]
+    trainer = NeRFTrainer(dataclasses.replace(SMALL, background="learned"), seed=0)
+    trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer.grid.occupied.zero_()
+    out = trainer.render(camera)
+    _, dirs = camera.pixel_rays()
+    expected = trainer.field.background(torch.as_tensor(dirs, dtype=torch.float32)).detach().numpy()
+    np.testing.assert_allclose(out["rgb"].reshape(-1, 3), expected, atol=1e-6)
+    assert np.ptp(expected, axis=0).max() > 1e-3  # it depends on the direction, so the check means something
+    assert np.isnan(out["depth"]).all()
