@@ -37,6 +37,7 @@ __all__ = [
     "leaf_fields",
     "PRESETS",
     "parse_value",
+    "lazy_exports",
 ]
 
 T = TypeVar("T")
@@ -274,3 +275,26 @@ def parse_value(text: str) -> Any:
         return yaml.safe_load(text)
     except yaml.YAMLError:
         return text
+
+
+def lazy_exports(package: str, sources: dict[str, str], namespace: dict[str, Any]):
+    """PEP 562 `__getattr__` and `__dir__` for a package whose public names load on first use.
+
+    Args:
+        package: the package's `__name__`, for error messages.
+        sources: public name -> module that defines it.
+        namespace: the package's `globals()`; a loaded name is cached there.
+    """
+    import importlib
+
+    def __getattr__(name: str) -> Any:
+        if name not in sources:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(sources[name]), name)
+        namespace[name] = value
+        return value
+
+    def __dir__() -> list[str]:
+        return sorted(sources)
+
+    return __getattr__, __dir__

@@ -7,7 +7,7 @@ Names load on first use, so `radnet.heightmap` and `radnet.config` import withou
 
 from __future__ import annotations
 
-import importlib
+import configs
 
 _SOURCES = {
     "RadNet": "radnet.model",
@@ -29,13 +29,4 @@ _SOURCES = {
 __all__ = list(_SOURCES)
 
 
-def __getattr__(name: str):
-    if name not in _SOURCES:
-        raise AttributeError(f"module 'radnet' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_SOURCES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = configs.lazy_exports(__name__, _SOURCES, globals())

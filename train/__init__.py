@@ -6,7 +6,7 @@ is imported on first use of `fit`.
 
 from __future__ import annotations
 
-import importlib
+import configs
 
 _SOURCES = {
     "TrainConfig": "train.config",
@@ -18,13 +18,4 @@ _SOURCES = {
 __all__ = list(_SOURCES)
 
 
-def __getattr__(name: str):
-    if name not in _SOURCES:
-        raise AttributeError(f"module 'train' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_SOURCES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = configs.lazy_exports(__name__, _SOURCES, globals())

@@ -7,7 +7,7 @@ not its learned GQ-CNN). Names load on first use, so the config sections import 
 
 from __future__ import annotations
 
-import importlib
+import configs
 
 _SOURCES = {
     "Planner": "evonerf.planners.base",
@@ -20,13 +20,4 @@ _SOURCES = {
 __all__ = list(_SOURCES)
 
 
-def __getattr__(name: str):
-    if name not in _SOURCES:
-        raise AttributeError(f"module 'evonerf.planners' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_SOURCES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = configs.lazy_exports(__name__, _SOURCES, globals())

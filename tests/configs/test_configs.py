@@ -87,3 +87,14 @@ def test_every_config_field_is_documented():
 
     missing = [name for name, _, _, doc in configs.leaf_fields(Config) if not doc]
     assert not missing, f"config fields without a docstring: {missing}"
+
+
+def test_lazy_exports_load_on_first_use_and_name_unknown_attributes():
+    namespace: dict = {}
+    getattr_, dir_ = configs.lazy_exports("pkg", {"sqrt": "math"}, namespace)
+    import math
+
+    assert getattr_("sqrt") is math.sqrt and namespace["sqrt"] is math.sqrt  # cached after the first use
+    assert dir_() == ["sqrt"]
+    with pytest.raises(AttributeError, match="module 'pkg' has no attribute 'cos'"):
+        getattr_("cos")
