@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from shapes import DOWN, X, Y, make_box
 
 from configs import InputError
 from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, sample_antipodal
@@ -26,15 +27,6 @@ from datasets.labels import (
 from datasets.objects import make_glassware
 from datasets.scene import Scene, SceneObject, fcl_object, stable_poses
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
-
-X, Y, Z = np.eye(3)
-DOWN = -Z
-
-
-def _box(extents, centre=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
-    mesh = trimesh.creation.box(extents=extents)
-    mesh.apply_translation(centre)
-    return mesh
 
 
 def _pose(grasp: ParallelJawGrasp) -> np.ndarray:
@@ -93,7 +85,7 @@ def test_gripper_mesh_has_the_jaw_gap_and_follows_the_pose():
 
 def test_gripper_in_collision_only_when_it_intersects_the_object():
     gripper = Gripper()
-    box = _box((0.03, 0.03, 0.03))
+    box = make_box((0.03, 0.03, 0.03))
     obstacles, bounds = [fcl_object(box)], [box.bounds]
     around = ParallelJawGrasp(np.zeros(3), X, DOWN, 0.0)  # jaws 50 mm apart straddle the 30 mm box
     shifted = ParallelJawGrasp(np.array([0.02, 0.0, 0.0]), X, DOWN, 0.0)  # a finger inside the box
@@ -116,7 +108,7 @@ def test_gripper_below_table():
 
 def test_antipodal_samples_on_a_box_are_in_friction_cones_and_clear():
     config = dataclasses.replace(GraspConfig(), approach_spread_rad=math.pi)
-    box = _box((0.03, 0.04, 0.08), (0.0, 0.0, 0.04))
+    box = make_box((0.03, 0.04, 0.08), (0.0, 0.0, 0.04))
     grasps = sample_antipodal(box, 200, np.random.default_rng(0), config)
     assert len(grasps) == 200
     cos_cone = math.cos(math.atan(config.friction_coefficient))
@@ -142,7 +134,7 @@ def test_antipodal_samples_on_a_box_are_in_friction_cones_and_clear():
 
 def test_same_seed_same_labels_and_another_seed_differs():
     config = dataclasses.replace(GraspConfig(), n_stable_poses=2, n_grasps_per_pose=40)
-    box = _box((0.03, 0.04, 0.06), (0.0, 0.0, 0.03))
+    box = make_box((0.03, 0.04, 0.06), (0.0, 0.0, 0.03))
     a = label_object(box, np.random.default_rng(0), config).arrays()
     b = label_object(box, np.random.default_rng(0), config).arrays()
     c = label_object(box, np.random.default_rng(1), config).arrays()
@@ -154,7 +146,7 @@ def test_same_seed_same_labels_and_another_seed_differs():
 
 
 def _two_box_scene():
-    cube = _box((0.03, 0.03, 0.03), (0.0, 0.0, 0.015))
+    cube = make_box((0.03, 0.03, 0.03), (0.0, 0.0, 0.015))
     T_b = np.eye(4)
     T_b[:3, 3] = (0.045, 0.0, 0.0)  # a 15 mm gap between the cubes' faces
     scene = Scene([SceneObject(1, "cube", cube, np.eye(4)), SceneObject(2, "cube", cube, T_b)])

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 from scipy.optimize import linprog
+from shapes import DOWN, X, Y, Z, make_box
 
 from configs import InputError
 from datasets.grasps import GraspConfig, ParallelJawGrasp
@@ -21,15 +22,6 @@ from datasets.quality import (
     wrench_resistance,
 )
 
-X, Y, Z = np.eye(3)
-DOWN = -Z
-
-
-def _box(extents, centre=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
-    mesh = trimesh.creation.box(extents=extents)
-    mesh.apply_translation(centre)
-    return mesh
-
 
 @pytest.fixture
 def config() -> GraspConfig:
@@ -38,7 +30,7 @@ def config() -> GraspConfig:
 
 @pytest.fixture
 def cube() -> trimesh.Trimesh:
-    return _box((0.03, 0.03, 0.03), (0.0, 0.0, 0.015))
+    return make_box((0.03, 0.03, 0.03), (0.0, 0.0, 0.015))
 
 
 def test_box_through_centre_of_mass_resists_and_scores_one(cube, config):
@@ -72,7 +64,7 @@ def test_finger_force_limit_below_the_needed_squeeze_fails(cube, config):
 
 
 def test_grasp_far_out_on_a_long_bar_scores_lower_than_at_its_centre(config):
-    bar = _box((0.3, 0.02, 0.02), (0.0, 0.0, 0.01))
+    bar = make_box((0.3, 0.02, 0.02), (0.0, 0.0, 0.01))
     centre = ParallelJawGrasp(np.array([0.0, 0.0, 0.01]), Y, DOWN, 0.02)
     far = ParallelJawGrasp(np.array([0.13, 0.0, 0.01]), Y, DOWN, 0.02)
     q_centre = robust_wrench_resistance(bar, centre, np.random.default_rng(0), config)
@@ -98,7 +90,7 @@ def test_sphere_grasp_resists_only_when_antipodal(offset_m, expected, config):
 def test_gravity_direction_is_taken_in_the_object_frame(config):
     # The bar grasped far out fails under gravity along −z, but holds when gravity runs along the bar:
     # the weight then points through the grasp and exerts no torque about it, friction carries it.
-    bar = _box((0.3, 0.02, 0.02), (0.0, 0.0, 0.01))
+    bar = make_box((0.3, 0.02, 0.02), (0.0, 0.0, 0.01))
     far = ParallelJawGrasp(np.array([0.13, 0.0, 0.01]), Y, DOWN, 0.02)
     assert not wrench_resistance(bar, far, config)
     assert wrench_resistance(bar, far, config, gravity_obj=-X)
@@ -136,7 +128,7 @@ def test_nnls_feasibility_agrees_with_a_linear_program(cube, config):
 
 
 def test_non_watertight_mesh_is_a_clear_error(config):
-    box = _box((0.03, 0.03, 0.03))
+    box = make_box((0.03, 0.03, 0.03))
     box.update_faces(np.arange(len(box.faces)) != 0)
     grasp = ParallelJawGrasp(np.zeros(3), X, DOWN, 0.03)
     with pytest.raises(InputError, match="not watertight"):
