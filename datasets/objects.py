@@ -28,6 +28,9 @@ __all__ = [
 SECTIONS = 48
 """Facets around the axis of a procedural mesh: 7.5° each, below 1 mm chord error at 8 cm radius."""
 
+AXIS_TOLERANCE_M = 1e-4
+"""Profile points closer to the axis than this are on it: a ring of radius ≈ 0 would be a pinch."""
+
 MESH_SUFFIXES = (".obj", ".stl", ".ply")
 MAX_EXTENT_M = 0.4
 """A user mesh larger than this does not fit the ±0.2 m workspace (Evo-NeRF B)."""
@@ -42,9 +45,16 @@ class MeshError(InputError):
 def _revolve(profile: list[tuple[float, float]], sections: int = SECTIONS) -> trimesh.Trimesh:
     """Revolve an (r, z) profile that runs from the axis at the bottom, outwards, up and back to the axis.
 
-    That order (counter-clockwise in the r-z plane) gives outward normals and positive volume.
+    That order (counter-clockwise in the r-z plane) gives outward normals and positive volume. Repeated
+    points and interior points on (within AXIS_TOLERANCE_M of) the axis are dropped: they would pinch the
+    surface and leave holes.
     """
-    mesh = trimesh.creation.revolve(np.asarray(profile, dtype=np.float64), sections=sections)
+    points = np.asarray(profile, dtype=np.float64)
+    interior = np.arange(len(points))
+    keep = (interior == 0) | (interior == len(points) - 1) | (points[:, 0] > AXIS_TOLERANCE_M)
+    points = points[keep]
+    fresh = np.r_[True, np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9]
+    mesh = trimesh.creation.revolve(points[fresh], sections=sections)
     mesh.merge_vertices()
     return mesh
 

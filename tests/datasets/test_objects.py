@@ -33,6 +33,12 @@ def test_glassware_is_a_watertight_solid_of_plausible_size(kind, seed):
     assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)  # stands on z = 0
 
 
+@pytest.mark.parametrize("kind", GLASSWARE_KINDS)
+def test_glassware_is_watertight_for_every_seed(kind):
+    # Seeds 11 and 61 once gave lightbulbs pinched at the axis (2 of 100; scenes failed to label).
+    assert all(make_glassware(kind, np.random.default_rng(seed)).is_watertight for seed in range(100))
+
+
 @pytest.mark.parametrize("kind", ["wineglass", "tumbler", "tall_glass", "plastic_cup", "bowl"])
 def test_glass_has_a_thin_wall(kind):
     """A ray down the side of a glass crosses the wall twice within a few millimetres."""
