@@ -121,6 +121,14 @@ class Capture:
     def camera(self, i: int) -> Camera:
         return Camera(self.K, self.frames[i].T_world_cam, self.width, self.height)
 
+    def true_camera(self, i: int) -> Camera:
+        """Frame i's camera at the pose its image was really taken from, where the capture records one
+        (`T_world_cam_true`: simulation adds pose noise to the renders), else at the recorded pose."""
+        true_pose = self.frames[i].extra.get("T_world_cam_true")
+        if true_pose is None:
+            return self.camera(i)
+        return Camera(self.K, np.asarray(true_pose, dtype=np.float64) @ OPENGL_FROM_OPENCV, self.width, self.height)
+
 
 def write_capture(folder: str | Path, capture: Capture) -> Path:
     """Write `transforms.json` (poses as OpenGL camera-to-world, as Instant-NGP expects)."""

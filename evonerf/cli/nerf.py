@@ -112,7 +112,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
 
     sq_err, depth_err, object_err = [], [], []
     for i in held or [0]:
-        frame, camera = capture.frames[i], capture.camera(i)
+        frame, camera = capture.frames[i], capture.true_camera(i)  # where its depth and mask were rendered
         image = _load_image(_resolve(args.scene_dir, frame.file_path, (".png", ".jpg")))
         out = trainer.render(camera)
         sq_err.append(((out["rgb"] - image[..., :3]) ** 2).ravel())

@@ -3,7 +3,7 @@ import pytest
 
 from configs import InputError
 from datasets.trajectory import TrajectoryConfig, capture_poses, intrinsics
-from evonerf.camera import Camera, Capture, Frame, look_at, read_capture, write_capture
+from evonerf.camera import OPENGL_FROM_OPENCV, Camera, Capture, Frame, look_at, read_capture, write_capture
 
 
 def _camera():
@@ -79,3 +79,17 @@ def test_bad_poses_are_clear_errors(tmp_path):
         read_capture(tmp_path)
     with pytest.raises(InputError, match="no transforms.json"):
         read_capture(tmp_path / "nowhere")
+
+
+def test_true_camera_is_where_a_simulated_image_was_taken(tmp_path):
+    config = TrajectoryConfig(n_views=3)
+    recorded, taken, _ = capture_poses(config)
+    frames = [
+        Frame("images/0000.png", recorded, extra={"T_world_cam_true": (taken @ OPENGL_FROM_OPENCV).tolist()}),
+        Frame("images/0001.png", taken),
+    ]
+    write_capture(tmp_path, Capture(intrinsics(config), 160, 90, frames))
+    back = read_capture(tmp_path)
+    assert np.allclose(back.camera(0).T_world_cam, recorded)
+    assert np.allclose(back.true_camera(0).T_world_cam, taken)  # OpenCV axes, as every pose in memory
+    assert np.allclose(back.true_camera(1).T_world_cam, taken)  # no true pose recorded: the recorded one
