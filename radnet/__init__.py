@@ -13,6 +13,7 @@ _SOURCES = {
     "RadNet": "radnet.model",
     "load": "radnet.model",
     "save": "radnet.model",
+    "SHIPPED_CHECKPOINT": "radnet.model",
     "RadNetConfig": "radnet.config",
     "PredictConfig": "radnet.config",
     "HeightmapConfig": "radnet.heightmap",

@@ -23,9 +23,12 @@ from radnet.layers import export_module
 from radnet.location import LocationNet
 from radnet.rotation import RotationNet
 
-__all__ = ["RadNet", "CHECKPOINT_VERSION", "checkpoint_payload", "weights_state", "save", "load"]
+__all__ = ["RadNet", "CHECKPOINT_VERSION", "SHIPPED_CHECKPOINT", "checkpoint_payload", "weights_state", "save", "load"]
 
 CHECKPOINT_VERSION = 2
+
+SHIPPED_CHECKPOINT = Path(__file__).parent / "checkpoints" / "radnet_cpu.ckpt"
+"""The trained Rad-Net that ships in the package (`radnet.load()`); its model card is beside it."""
 """Version of the `radnet` entry of a checkpoint; bumped when its meaning changes (2: blur-pooled, disc-cut
 rotation net)."""
 
@@ -128,13 +131,19 @@ def save(net: RadNet, path: str | Path) -> Path:
     return path
 
 
-def load(checkpoint: str | Path | dict, map_location: str | torch.device = "cpu") -> RadNet:
+def load(checkpoint: str | Path | dict | None = None, map_location: str | torch.device = "cpu") -> RadNet:
     """Rebuild a `RadNet` from a checkpoint file (plain or Lightning) or its loaded dict; in eval mode.
+
+    With no checkpoint, the shipped one (`SHIPPED_CHECKPOINT`, see `radnet/checkpoints/MODEL_CARD.md`).
 
     Raises:
         InputError: the file is missing or unreadable, is not a Rad-Net checkpoint, has an unknown version,
             or its weights do not fit the architecture it declares.
     """
+    if checkpoint is None:
+        if not SHIPPED_CHECKPOINT.is_file():
+            raise InputError(f"no checkpoint given and the shipped one ({SHIPPED_CHECKPOINT}) is not installed")
+        checkpoint = SHIPPED_CHECKPOINT
     name = str(checkpoint) if not isinstance(checkpoint, dict) else "checkpoint"
     if not isinstance(checkpoint, dict):
         path = Path(checkpoint)
