@@ -90,6 +90,9 @@ class NeRFConfig:
     """distance of each TV point's neighbour, metres — 0.3 mm, Evo-NeRF A.3"""
     tv_weight: float = 15.0
     """TV loss scale λ_TV·N (the loss is this / N times the summed differences) — 15/N, Evo-NeRF A.3"""
+    sparsity_weight: float = 0.0
+    """weight of the mean optical thickness σ·δt of each step's ray samples (an L1 density prior) — 0, the papers
+    have none; the cpu preset turns it on because without it a thin fog fills free space (measured)"""
     depth_transmittance: float = 0.9
     """depth is where transmittance first falls below this — 0.9, Evo-NeRF C.1"""
     depth_max_height_m: float = 0.35

@@ -2,8 +2,9 @@
 
 `NeRFTrainer` owns the field, the occupancy grid, the optimisers and the frames. Each step samples
 rays from all frames, marches them through occupied cells, composites colour over a random
-background (Huber loss), adds Evo-NeRF A.3's TV term and refines every frame's extrinsics
-(Evo-NeRF A.1). Rendering marches in stages and stops rays whose transmittance is spent.
+background (Huber loss), adds Evo-NeRF A.3's TV term and an optional L1 density prior against fog,
+and refines every frame's extrinsics (Evo-NeRF A.1). Rendering marches in stages and stops rays
+whose transmittance is spent.
 """
 
 from __future__ import annotations
@@ -211,8 +212,9 @@ class NeRFTrainer:
         else:
             background = torch.zeros(n_rays, 3, device=self.device)
         rgb = rgb + (1.0 - opacity) * background
-        photometric = huber(rgb, target, cfg.huber_delta)
-        loss = photometric
+        loss = huber(rgb, target, cfg.huber_delta)
+        if cfg.sparsity_weight:  # fog costs little colour but ends 0.9-transmittance depth early
+            loss = loss + cfg.sparsity_weight * (ray_sigmas * (t_ends - t_starts)).mean()
         if n_tv:
             loss = loss + tv_loss(sigmas[sigmas.shape[0] - n_tv :], cfg.tv_weight)
         refine = cfg.refine_cameras and self.step % cfg.camera_update_every == 0
@@ -314,14 +316,14 @@ class NeRFTrainer:
         """Orthographic top-down heightmap (H, W) float32: height above the table, metres; NaN = no surface.
 
         Rays start `depth_max_height_m` above the table (density above is ignored anyway) and step
-        down by the smallest marching step (no cone growth for parallel rays).
+        down by the smallest marching step (no cone growth for parallel rays) to the table plane: a
+        surface below the table is not one a gripper can reach, so it reads as no surface.
         """
         x, y = spec.pixel_centres_world()
         top = table_z_m + self.config.depth_max_height_m
         o = np.stack([x.ravel(), y.ravel(), np.full(x.size, top)], -1)
         d = np.tile([0.0, 0.0, -1.0], (x.size, 1))
-        floor = float(self.box_lo[2])
-        boundaries = step_boundaries(0.0, top - floor, 0.0, self.dt_min, self.dt_min)
+        boundaries = step_boundaries(0.0, self.config.depth_max_height_m, 0.0, self.dt_min, self.dt_min)
         out = self.render_rays(
             torch.as_tensor(o, dtype=torch.float32, device=self.device),
             torch.as_tensor(d, dtype=torch.float32, device=self.device),

@@ -104,7 +104,7 @@ def test_trainer_runs_on_cuda():
 
 
 @pytest.mark.xfail(
-    strict=True, reason="issue 4 open: the trained field keeps a σ≈2/m fog, so 0.9-transmittance depth ends early"
+    strict=True, reason="issue 4: after 300 tiny steps fog still ends 0.9-transmittance depth ~12 cm early (measured)"
 )
 def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
     """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface."""
