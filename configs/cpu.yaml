@@ -19,3 +19,5 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160Ã
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
   n_views: 24
+declutter:
+  nerf_step_s: 0.06             # one cpu-preset NeRF step on 2 cores (python -m bench.nerf): 8 steps between frames

@@ -13,6 +13,7 @@ from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
+from evonerf.declutter.config import DeclutterConfig
 from evonerf.nerf.config import NeRFConfig
 from evonerf.planners.config import PlannerConfig
 from evonerf.rgbd import RGBDConfig
@@ -45,3 +46,4 @@ class Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    declutter: DeclutterConfig = field(default_factory=DeclutterConfig)

@@ -25,6 +25,7 @@ COMMANDS = (
     "evonerf.cli.grasps",
     "evonerf.cli.dataset_generate",
     "evonerf.cli.dataset_show",
+    "evonerf.cli.declutter",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 

@@ -1,0 +1,94 @@
+"""`evonerf declutter`: clear simulated tables with Evo-NeRF and its baselines; records, tables, charts, pictures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from configs import InputError
+from evonerf.config import Config
+
+COMMAND = ("declutter",)
+GROUP_HELP = ""
+HELP = "sequential decluttering in simulation: evolving NeRF + Rad-Net against its baselines (resumable)"
+SECTIONS = ("declutter", "scene", "trajectory", "render", "sim", "nerf", "heightmap", "predict", "planner", "rgbd")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, required=True, help="run folder to write (an existing one resumes)")
+    parser.add_argument("--methods", help="comma-separated: evonerf,scratch,analytic,oracle,rgbd")
+    parser.add_argument("--captures", help="comma-separated capture modes: early,full")
+    parser.add_argument("--scenes", type=int, help="number of scenes (declutter.n-scenes)")
+    parser.add_argument("--objects", type=int, help="objects per scene (declutter.n-objects)")
+    parser.add_argument(
+        "--protocol", choices=("evonerf", "vgn"), help="evonerf: one attempt per object; vgn: until clear or 2 failures"
+    )
+    parser.add_argument(
+        "--scene-type", choices=("packed", "pile"), help="packed (stable poses, apart) or pile (dropped)"
+    )
+    parser.add_argument(
+        "--objects-dir", type=Path, help="a folder of OBJ/STL/PLY meshes (metres) instead of procedural glassware"
+    )
+    parser.add_argument("--checkpoint", type=Path, help="Rad-Net checkpoint (default: the one shipped with radnet)")
+    parser.add_argument(
+        "--d3", action="store_true", help="run Evo-NeRF D.3's check instead: 3 upright and 3 upside-down glasses"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def load_radnet(path: Path | None, device: str = "cpu"):
+    """The Rad-Net of `path`, or the shipped checkpoint; a clear error when there is none."""
+    import radnet
+
+    if path is not None:
+        return radnet.load(path, map_location=device)
+    try:
+        return radnet.load()
+    except TypeError:  # a radnet without a shipped checkpoint takes no default
+        raise InputError("no Rad-Net checkpoint ships with this install; pass --checkpoint PATH") from None
+
+
+def _apply_arguments(args: argparse.Namespace, config: Config) -> None:
+    c = config.declutter
+    if args.methods is not None:
+        c.methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    if args.captures is not None:
+        c.captures = tuple(m.strip() for m in args.captures.split(",") if m.strip())
+    for name, field in (
+        ("scenes", "n_scenes"),
+        ("objects", "n_objects"),
+        ("protocol", "protocol"),
+        ("scene_type", "scene_type"),
+    ):
+        if getattr(args, name) is not None:
+            setattr(c, field, getattr(args, name))
+
+
+def run(args: argparse.Namespace, config: Config) -> None:
+    import torch
+
+    from datasets.objects import load_objects_dir
+    from evonerf.declutter.run import plan_rounds, run_declutter
+
+    torch.set_num_threads(max(torch.get_num_threads(), 1))
+    _apply_arguments(args, config)
+    meshes = load_objects_dir(args.objects_dir) if args.objects_dir is not None else None
+    if args.d3:
+        from evonerf.declutter.d3 import run_d3
+
+        result = run_d3(config, load_radnet(args.checkpoint, config.device), args.out, progress=not args.no_progress)
+        print(json.dumps(result["peaks"], indent=1))
+        print(f"picture: {args.out / 'd3.png'}; results: {args.out / 'd3.json'}")
+        return
+    plan_rounds(config)  # bad methods or counts fail before the checkpoint loads
+    net = load_radnet(args.checkpoint, config.device)
+    summary = run_declutter(config, net, args.out, meshes, args.preset, progress=not args.no_progress)
+    print((args.out / "summary.md").read_text())
+    for method, m in summary.items():
+        print(
+            f"{method}: success {m['success_rate'] if m['success_rate'] is None else round(m['success_rate'], 3)}, "
+            f"cleared {round(m['cleared_rate'], 3)}, {m['grasps']} grasps, {m['mean_frames_captured']} frames/grasp"
+        )
+    print(f"records: {args.out / 'grasps.jsonl'}, {args.out / 'rounds.jsonl'}; metrics: {args.out / 'metrics.json'}")
+    print(f"pictures: {args.out / 'rates.png'} and {args.out / 'grasps'}/*.png")

@@ -1,0 +1,68 @@
+"""The `declutter` config section: the sequential decluttering loop's clock, early stop, reset and protocol.
+
+Free of heavy imports so `evonerf.config` stays cheap to import.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["DeclutterConfig", "METHODS", "CAPTURES"]
+
+METHODS = ("evonerf", "scratch", "analytic", "oracle", "rgbd")
+"""the planners the loop compares (see `evonerf.declutter.methods`)"""
+CAPTURES = ("early", "full")
+"""capture modes: stop when Rad-Net is confident (Evo-NeRF's early stop), or always the whole trajectory"""
+
+
+@dataclass
+class DeclutterConfig:
+    """Sequential decluttering in simulation (Evo-NeRF D.2; VGN's protocol as an option)."""
+
+    methods: tuple[str, ...] = ("evonerf", "scratch", "analytic", "oracle", "rgbd")
+    """methods to run, each on every scene — evonerf, scratch, analytic, oracle, rgbd"""
+    captures: tuple[str, ...] = ("early", "full")
+    """capture modes to run — early (stop when Rad-Net is confident) and full (the whole trajectory), Evo-NeRF
+    Table 1's two columns"""
+    n_scenes: int = 6
+    """scenes per method — 6, Evo-NeRF Table 2"""
+    n_objects: int = 4
+    """objects per scene — 4, the most common count of Evo-NeRF Table 2 (4 or 5)"""
+    protocol: Literal["evonerf", "vgn"] = "evonerf"
+    """evonerf: as many attempts as objects (Evo-NeRF D.2); vgn: until the table is clear or `max_failures` in a
+    row fail (Breyer et al. 2020, VGN)"""
+    max_failures: int = 2
+    """consecutive failed attempts that end a round under the vgn protocol — 2, VGN"""
+    scene_type: Literal["packed", "pile"] = "packed"
+    """packed: objects on stable poses, placed clear of each other (Evo-NeRF B's composition); pile: objects
+    dropped at random orientations onto a small area and left where physics puts them (VGN's pile)"""
+    pile_range_m: float = 0.08
+    """pile objects are dropped with x and y uniform in ± this, metres — our choice (VGN drops into a 30 cm box)"""
+    pile_drop_gap_m: float = 0.03
+    """vertical gap between the dropped pile objects' bounding boxes, metres — our choice (no initial overlap)"""
+    pile_settle_s: float = 2.0
+    """simulated seconds the pile settles before the round starts — our choice (falls of ~0.3 m stop in < 1 s)"""
+    frame_interval_s: float = 0.5
+    """simulated seconds between two captured frames along the trajectory — our choice (52 views in 26 s)"""
+    nerf_step_s: float = 0.026
+    """simulated seconds one NeRF step takes; between frames the NeRF trains frame_interval_s / this steps —
+    0.026 s: 1000 steps over the 52-view trajectory, what the robot trains in real time (Evo-NeRF B); the cpu
+    preset has the 2-core step time that `python -m bench.nerf` measures"""
+    early_stop_confidence: float = 0.7
+    """capture stops once Rad-Net's best grasp on the 0.9-transmittance heightmap is at least this confident —
+    our choice, just below the ≈ 80 % Rad-Net gives graspable glasses and far above the ≤ 15 % of upside-down
+    ones (Evo-NeRF D.3); revisit with `captures: [full]` runs, whose records hold each check's confidence"""
+    early_stop_every: int = 4
+    """frames between two early-stop checks (heightmap render + Rad-Net) — our choice"""
+    early_stop_min_frames: int = 8
+    """no early stop before this many frames of a capture pass — our choice (the first sweep's start sees only the
+    front of the table)"""
+    reset_margin_m: float = 0.02
+    """the occupancy-masked reset covers a changed object's bounding box grown by this on every side, metres —
+    our choice (a little over the 1 cm NeRF heightmap noise on glass)"""
+    moved_tolerance_m: float = 0.005
+    """an object whose pose moved more than this (any point of its bounding box) counts as changed, metres — our
+    choice; the simulator's poses stand in for the change detection of a real robot"""
+    pictures: bool = True
+    """write a picture per grasp: heightmap, Rad-Net heatmap, chosen grasp, outcome"""

@@ -1,0 +1,208 @@
+"""One decluttering round: capture and NeRF training interleaved on a simulated clock, early stop, grasp, reset.
+
+A round is one method clearing one scene in one capture mode. Each attempt is a capture pass along the
+trajectory: a frame arrives every `frame_interval_s` of simulated time and the NeRF trains
+`frame_interval_s / nerf_step_s` steps before the next; every `early_stop_every` frames Rad-Net reads the
+0.9-transmittance heightmap and, in early mode, capture stops once it is confident enough. Then the method's
+planner grasps, the simulator executes, and the regions where the table changed are reset in the evolving NeRF.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from configs import InputError
+from datasets.trajectory import capture_poses, intrinsics, perturb_pose
+from evonerf.camera import Camera
+from evonerf.declutter.methods import build_method
+from evonerf.declutter.table import SimTable
+from radnet.heightmap import HeightmapSpec
+
+__all__ = ["run_round", "scene_seed", "steps_per_frame", "changed_boxes"]
+
+log = logging.getLogger(__name__)
+
+
+def scene_seed(seed: int, scene: int) -> int:
+    """The seed of scene `scene` of a run: the same table for every method and capture mode."""
+    return int(np.random.SeedSequence([seed, scene]).generate_state(1)[0])
+
+
+def _seed(*parts: int | str) -> int:
+    words = [zlib.crc32(p.encode()) if isinstance(p, str) else int(p) for p in parts]
+    return int(np.random.SeedSequence(words).generate_state(1)[0] % 2**31)
+
+
+def steps_per_frame(config) -> int:
+    """NeRF steps between two frames: as many as the simulated step time allows."""
+    c = config.declutter
+    if not (c.nerf_step_s > 0 and c.frame_interval_s > 0):
+        raise InputError("declutter.nerf_step_s and declutter.frame_interval_s must be positive")
+    return int(math.floor(c.frame_interval_s / c.nerf_step_s + 1e-9))
+
+
+def changed_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], margin_m: float, tol_m: float):
+    """World boxes (lo, hi) to reset: where an object left, and both where a moved object was and is now."""
+    boxes = []
+    for object_id, box in before.items():
+        now = after.get(object_id)
+        if now is None or np.abs(now - box).max() > tol_m:
+            boxes.append(box)
+            if now is not None:
+                boxes.append(now)
+    return [(lo - margin_m, hi + margin_m) for lo, hi in boxes]
+
+
+def _grasp_json(grasp) -> dict:
+    return {k: round(float(getattr(grasp, k)), 6) for k in ("x", "y", "z", "theta", "width")}
+
+
+def run_round(
+    config,
+    net,
+    method_name: str,
+    capture: str,
+    scene: int,
+    meshes=None,
+    picture_dir: Path | None = None,
+    progress=None,
+) -> tuple[list[dict], dict]:
+    """Run one round; returns its grasp records (one per attempt) and its round record.
+
+    Args:
+        config: the root config (sections declutter, scene, trajectory, render, sim, grasps, nerf, heightmap,
+            predict, planner, rgbd).
+        net: the Rad-Net planning (and judging the early stop).
+        method_name: one of `evonerf.declutter.METHODS`.
+        capture: "early" or "full" ("none" for a method that takes no frames).
+        scene: index of the scene in the run (its seed is `scene_seed(config.seed, scene)`).
+        meshes: user meshes by name instead of procedural glassware.
+        picture_dir: where the per-grasp pictures go (None: no pictures).
+        progress: a tqdm bar to post the round's state to, or None.
+    """
+    c = config.declutter
+    key = {"method": method_name, "capture": capture, "scene": scene}
+    method = build_method(method_name, config, net, _seed(config.seed, scene, method_name))
+    spec = HeightmapSpec.from_config(config.heightmap)
+    K = intrinsics(config.trajectory)
+    clean_poses = capture_poses(config.trajectory) if method.perception.takes_frames else []
+    n_steps = steps_per_frame(config)
+    table = SimTable(
+        scene_seed(config.seed, scene),
+        c.n_objects,
+        config.scene,
+        config.render,
+        config.sim,
+        config.grasps.gripper,
+        c,
+        meshes,
+    )
+    kinds = [table.kind(i) for i in sorted(table.world.bodies)]
+    records: list[dict] = []
+    failures_in_row = 0
+    end = "cleared"
+    try:
+        while table.world.bodies:
+            if c.protocol == "evonerf" and len(records) >= table.n_objects:
+                end = "attempts_used"
+                break
+            if c.protocol == "vgn" and failures_in_row >= c.max_failures:
+                end = "failures"
+                break
+            attempt = len(records)
+            record = dict(key, attempt=attempt)
+            rng = np.random.default_rng(_seed(config.seed, scene, "pass", attempt))
+            perception = method.perception
+            compute_s, frames, trace = 0.0, 0, []
+            start = time.perf_counter()
+            perception.begin_pass()
+            steps_before = perception.steps
+            compute_s += time.perf_counter() - start
+            for T_clean in clean_poses:
+                camera = Camera(
+                    K,
+                    perturb_pose(T_clean, config.trajectory, rng),
+                    config.trajectory.width_px,
+                    config.trajectory.height_px,
+                )
+                perception.observe(table, camera, T_clean, int(rng.integers(2**31)))
+                frames += 1
+                start = time.perf_counter()
+                perception.train(n_steps)
+                check = frames % c.early_stop_every == 0 and frames >= c.early_stop_min_frames
+                confident = False
+                if check and frames < len(clean_poses):
+                    grasps, _ = method.judge.plan(perception.heightmap(table), spec)
+                    confidence = float(grasps[0].confidence) if grasps else 0.0
+                    trace.append([frames, round(confidence, 6)])
+                    confident = confidence >= c.early_stop_confidence
+                compute_s += time.perf_counter() - start
+                if progress is not None:
+                    progress.set_postfix_str(f"{method_name}/{capture} scene {scene} grasp {attempt} frame {frames}")
+                if capture == "early" and confident:
+                    break
+            start = time.perf_counter()
+            heightmap = perception.heightmap(table)
+            grasps, _ = method.planner.plan(heightmap, spec)
+            compute_s += time.perf_counter() - start
+            record.update(
+                frames_captured=frames,
+                early_stopped=frames < len(clean_poses),
+                nerf_steps=perception.steps - steps_before,
+                capture_s=round(frames * c.frame_interval_s, 6),
+                confidence_trace=trace,
+            )
+            before = table.boxes()
+            if grasps:
+                grasp = grasps[0]
+                outcome = table.world.execute_grasp(grasp)
+                object_id = (
+                    outcome.object_id if outcome.object_id is not None else table.nearest_object(grasp.x, grasp.y)
+                )
+                record.update(
+                    object_id=object_id,
+                    object_kind=table.kind(object_id) if object_id is not None else None,
+                    grasp=_grasp_json(grasp),
+                    confidence=round(float(grasp.confidence), 6),
+                    success=bool(outcome.success),
+                    reason=outcome.reason,
+                )
+            else:
+                grasp = None
+                record.update(object_id=None, object_kind=None, grasp=None, confidence=0.0, success=False)
+                record["reason"] = "no_grasp"
+            perception.scene_changed(changed_boxes(before, table.boxes(), c.reset_margin_m, c.moved_tolerance_m))
+            record["compute_s"] = round(compute_s, 3)
+            failures_in_row = 0 if record["success"] else failures_in_row + 1
+            if picture_dir is not None:
+                from evonerf.declutter.report import grasp_picture
+
+                name = f"{method_name}_{capture}_scene{scene:03d}_grasp{attempt:02d}.png"
+                grasp_picture(picture_dir / name, heightmap, method.judge, spec, grasp, record)
+                record["picture"] = f"{picture_dir.name}/{name}"
+            records.append(record)
+            log.debug("round %s attempt %d: %s", key, attempt, record["reason"])
+    finally:
+        table.close()
+    successes = sum(r["success"] for r in records)
+    round_record = dict(
+        key,
+        n_objects=table.n_objects,
+        kinds=kinds,
+        attempts=len(records),
+        successes=successes,
+        cleared=successes,
+        cleared_all=successes == table.n_objects,
+        end=end,
+        frames_captured=sum(r["frames_captured"] for r in records),
+        nerf_steps=sum(r["nerf_steps"] for r in records),
+        capture_s=round(sum(r["capture_s"] for r in records), 6),
+        compute_s=round(sum(r["compute_s"] for r in records), 3),
+    )
+    return records, round_record

@@ -1,0 +1,153 @@
+"""The decluttering methods: what each one sees (its heightmap) and which planner grasps from it.
+
+| method | heightmap | planner |
+|---|---|---|
+| `evonerf` | the evolving NeRF: weights kept between grasps, occupancy-masked reset where the scene changed | Rad-Net |
+| `scratch` | a NeRF trained from scratch on each capture pass | Rad-Net |
+| `analytic` | the evolving NeRF | the analytic antipodal planner (Dex-Net 2.0's analytic baseline in spirit) |
+| `oracle` | ground-truth heights (no capture) | Rad-Net |
+| `rgbd` | a simulated depth sensor that misreads glass, views fused | Rad-Net |
+
+Every perception takes the frames of a capture pass (`observe`), trains between them (`train`), and renders the
+top-down heightmap Rad-Net reads (`heightmap`); `scene_changed` tells it where objects left or moved.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from configs import InputError
+from datasets.heightmap import gt_heightmap
+from evonerf.camera import Camera
+from evonerf.declutter.config import METHODS
+from radnet.heightmap import HeightmapSpec
+
+__all__ = ["Method", "build_method", "NeRFPerception", "RGBDPerception", "OraclePerception"]
+
+
+class NeRFPerception:
+    """A NeRF of the table; `evolving` keeps its weights across grasps (Evo-NeRF), else one per pass."""
+
+    takes_frames = True
+
+    def __init__(self, config, spec: HeightmapSpec, seed: int, evolving: bool):
+        self.config, self.spec, self.seed, self.evolving = config, spec, seed, evolving
+        self.trainer = None
+        self.passes = 0
+
+    def begin_pass(self) -> None:
+        from evonerf.nerf.trainer import NeRFTrainer
+
+        if self.trainer is None or not self.evolving:  # the evolving NeRF keeps its weights and its frames
+            self.trainer = NeRFTrainer(self.config.nerf, device=self.config.device, seed=self.seed + self.passes)
+        self.passes += 1
+
+    def observe(self, table, camera: Camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
+        self.trainer.add_frame(table.render(camera, seed), T_world_cam_believed, camera.K)
+
+    def train(self, steps: int) -> None:
+        if steps > 0:
+            self.trainer.train(steps)
+
+    @property
+    def steps(self) -> int:
+        return 0 if self.trainer is None else self.trainer.step
+
+    def heightmap(self, table) -> np.ndarray:
+        return self.trainer.render_heightmap(self.spec)
+
+    def scene_changed(self, boxes: list[np.ndarray]) -> None:
+        # the occupancy-masked reset: the boxes' cells are emptied and old frames stop training rays through them
+        if self.evolving and self.trainer is not None:
+            for lo, hi in boxes:
+                self.trainer.reset_region(lo, hi)
+
+
+class RGBDPerception:
+    """The simulated depth sensor (`evonerf.rgbd`): each frame's depth back-projected, the views fused."""
+
+    takes_frames = True
+    steps = 0
+
+    def __init__(self, config, spec: HeightmapSpec, seed: int):
+        self.config, self.spec = config, spec
+        self.rng = np.random.default_rng(seed)
+        self.views: list[np.ndarray] = []
+        self._scene = None
+
+    def begin_pass(self) -> None:
+        self.views, self._scene = [], None
+
+    def observe(self, table, camera: Camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
+        from evonerf.rgbd import depth_to_heightmap, rgbd_depth
+
+        self._scene = self._scene or table.scene()
+        depth = rgbd_depth(self._scene, camera, self.config.rgbd, self.rng)
+        believed = Camera(camera.K, T_world_cam_believed, camera.width, camera.height)
+        self.views.append(depth_to_heightmap(depth, believed, self.spec))
+
+    def train(self, steps: int) -> None:
+        pass
+
+    def heightmap(self, table) -> np.ndarray:
+        from evonerf.rgbd import fuse_heightmaps
+
+        return fuse_heightmaps(self.views) if self.views else np.full(self.spec.shape, np.nan, np.float32)
+
+    def scene_changed(self, boxes: list[np.ndarray]) -> None:
+        pass
+
+
+class OraclePerception:
+    """Ground-truth heights of the table now (`datasets.heightmap.gt_heightmap`); needs no frames."""
+
+    takes_frames = False
+    steps = 0
+
+    def __init__(self, config, spec: HeightmapSpec):
+        self.spec, self.ceiling_m = spec, config.nerf.depth_max_height_m
+
+    def begin_pass(self) -> None:
+        pass
+
+    def observe(self, table, camera, T_world_cam_believed, seed) -> None:
+        pass
+
+    def train(self, steps: int) -> None:
+        pass
+
+    def heightmap(self, table) -> np.ndarray:
+        return gt_heightmap(table.scene(), self.spec, self.ceiling_m)
+
+    def scene_changed(self, boxes: list[np.ndarray]) -> None:
+        pass
+
+
+@dataclass
+class Method:
+    """A method of the comparison: its perception, its planner, and Rad-Net as the early-stop judge."""
+
+    name: str
+    perception: object
+    planner: object
+    judge: object
+
+
+def build_method(name: str, config, net, seed: int) -> Method:
+    """The method `name` (one of `METHODS`) for a root config and a Rad-Net; `seed` seeds its NeRF or sensor."""
+    from evonerf.planners import AnalyticPlanner, RadNetPlanner
+
+    if name not in METHODS:
+        raise InputError(f"unknown method '{name}'; methods: {', '.join(METHODS)}")
+    spec = HeightmapSpec.from_config(config.heightmap)
+    radnet = RadNetPlanner.from_config(net, config)
+    if name in ("evonerf", "scratch", "analytic"):
+        perception = NeRFPerception(config, spec, seed, evolving=name != "scratch")
+    elif name == "rgbd":
+        perception = RGBDPerception(config, spec, seed)
+    else:
+        perception = OraclePerception(config, spec)
+    planner = AnalyticPlanner.from_config(config) if name == "analytic" else radnet
+    return Method(name, perception, planner, radnet)

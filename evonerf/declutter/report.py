@@ -1,0 +1,163 @@
+"""What a decluttering run tells a person: metrics per method, Evo-NeRF-style tables, bar charts, grasp pictures.
+
+`metrics` sums the records; `tables_markdown` writes Table 1 (successes per object kind, early stop vs full
+capture) and Table 2 (objects cleared per scene) of Evo-NeRF's supplement; `bar_chart` and `grasp_picture`
+draw them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["metrics", "tables_markdown", "bar_chart", "grasp_picture", "CAPTURE_NAMES"]
+
+CAPTURE_NAMES = {"early": "early_stop", "full": "full_capture", "none": "no_capture"}
+
+
+def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
+    attempts = len(grasps)
+    objects = sum(r["n_objects"] for r in rounds)
+    return {
+        "success_rate": sum(g["success"] for g in grasps) / attempts if attempts else None,
+        "cleared_rate": sum(r["cleared"] for r in rounds) / objects if objects else None,
+        "grasps": attempts,
+        "successes": sum(g["success"] for g in grasps),
+        "rounds": len(rounds),
+        "objects": objects,
+        "mean_frames_captured": float(np.mean([g["frames_captured"] for g in grasps])) if attempts else None,
+        "mean_seconds_per_grasp": (
+            float(np.mean([g["capture_s"] + g["compute_s"] for g in grasps])) if attempts else None
+        ),
+        "mean_capture_seconds_per_grasp": float(np.mean([g["capture_s"] for g in grasps])) if attempts else None,
+        "mean_compute_seconds_per_grasp": float(np.mean([g["compute_s"] for g in grasps])) if attempts else None,
+    }
+
+
+def metrics(grasps: list[dict], rounds: list[dict]) -> dict:
+    """`{method: {success_rate, cleared_rate, grasps, ..., early_stop: {...}, full_capture: {...}}}`.
+
+    success_rate = successful attempts / attempts; cleared_rate = objects removed / objects on the tables;
+    mean_seconds_per_grasp = simulated capture seconds + measured compute seconds, per attempt.
+    """
+    out: dict = {}
+    for method in dict.fromkeys(r["method"] for r in rounds):
+        mg = [g for g in grasps if g["method"] == method]
+        mr = [r for r in rounds if r["method"] == method]
+        out[method] = _summary(mg, mr)
+        for capture in dict.fromkeys(r["capture"] for r in mr):
+            out[method][CAPTURE_NAMES[capture]] = _summary(
+                [g for g in mg if g["capture"] == capture], [r for r in mr if r["capture"] == capture]
+            )
+    return out
+
+
+def _columns(rounds: list[dict]) -> list[tuple[str, str]]:
+    return list(dict.fromkeys((r["method"], r["capture"]) for r in rounds))
+
+
+def _header(columns) -> list[str]:
+    names = [f"{m} ({CAPTURE_NAMES[c].replace('_', ' ')})" for m, c in columns]
+    return ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
+
+
+def tables_markdown(grasps: list[dict], rounds: list[dict], preset: str) -> str:
+    """Table 1 (per object kind: successes / attempts) and Table 2 (per scene: objects cleared), Markdown."""
+    columns = _columns(rounds)
+    per_kind: dict = defaultdict(lambda: [0, 0])
+    for g in grasps:
+        cell = per_kind[(g["object_kind"] or "(no object)", g["method"], g["capture"])]
+        cell[0] += g["success"]
+        cell[1] += 1
+    kinds = sorted({k for k, _, _ in per_kind})
+    head = _header(columns)
+    lines = [f"Preset `{preset}`. Table 1 — grasp successes / attempts per object kind.", ""]
+    lines += ["| object " + head[0], "|---" + head[1]]
+    for kind in kinds:
+        cells = [per_kind.get((kind, m, c), [0, 0]) for m, c in columns]
+        lines.append(f"| {kind} | " + " | ".join(f"{s}/{n}" for s, n in cells) + " |")
+    total = []
+    for m, c in columns:
+        ok = [g["success"] for g in grasps if g["method"] == m and g["capture"] == c]
+        total.append(f"{100 * sum(ok) / len(ok):.0f}%" if ok else "–")
+    lines.append("| **average** | " + " | ".join(total) + " |")
+    lines += ["", "Table 2 — objects cleared per scene (objects on the table in parentheses).", ""]
+    lines += ["| scene " + head[0], "|---" + head[1]]
+    scenes = sorted({r["scene"] for r in rounds})
+    by_key = {(r["scene"], r["method"], r["capture"]): r for r in rounds}
+    for scene in scenes:
+        n = next(r["n_objects"] for r in rounds if r["scene"] == scene)
+        cells = [by_key.get((scene, m, c)) for m, c in columns]
+        lines.append(f"| {scene} ({n}) | " + " | ".join(str(r["cleared"]) if r else "–" for r in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def bar_chart(summary: dict, path: Path) -> None:
+    """Success and cleared rates per method, one bar per capture mode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(summary)
+    captures = [c for c in CAPTURE_NAMES.values() if any(c in summary[m] for m in methods)]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    width = 0.8 / max(len(captures), 1)
+    for ax, key in zip(axes, ("success_rate", "cleared_rate"), strict=True):
+        for j, capture in enumerate(captures):
+            values = [(summary[m].get(capture) or {}).get(key) for m in methods]
+            xs = np.arange(len(methods)) + (j - (len(captures) - 1) / 2) * width
+            ax.bar(xs, [v or 0.0 for v in values], width, label=capture.replace("_", " "))
+        ax.set_xticks(np.arange(len(methods)), methods)
+        ax.set_ylim(0, 1)
+        ax.set_title(key.replace("_", " "))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _draw_grasp(ax, grasp, spec) -> None:
+    u, v = spec.world_to_pixel(grasp.x, grasp.y)
+    half = grasp.width / 2 / spec.metres_per_px
+    du, dv = half * math.cos(grasp.theta), -half * math.sin(grasp.theta)
+    ax.plot([u - du, u + du], [v - dv, v + dv], "-", color="red", lw=2)
+    ax.plot([u - du, u + du], [v - dv, v + dv], "s", color="red", ms=5)
+
+
+def grasp_picture(path: Path, heightmap_m: np.ndarray, judge, spec, grasp, record: dict) -> None:
+    """Heightmap, Rad-Net's location heatmap and the chosen grasp, titled with the outcome."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from radnet.inference import predict_maps
+
+    heatmap = predict_maps(judge.net, heightmap_m, judge.config)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(8, 4))
+    im = axes[0].imshow(heightmap_m, cmap="viridis", vmin=0)
+    fig.colorbar(im, ax=axes[0], fraction=0.046, label="height (m)")
+    axes[0].set_title(f"heightmap, {record['frames_captured']} frames")
+    im = axes[1].imshow(heatmap, cmap="magma", vmin=0, vmax=1)
+    fig.colorbar(im, ax=axes[1], fraction=0.046, label="Rad-Net confidence")
+    axes[1].set_title("Rad-Net heatmap")
+    for ax in axes:
+        if grasp is not None:
+            _draw_grasp(ax, grasp, spec)
+        ax.axis("off")
+    outcome = "success" if record["success"] else f"failed ({record['reason']})"
+    kind = record.get("object_kind") or "no object"
+    fig.suptitle(
+        f"{record['method']} ({record['capture']}), scene {record['scene']}, grasp {record['attempt']}: "
+        f"{kind}, confidence {record['confidence']:.2f}, {outcome}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

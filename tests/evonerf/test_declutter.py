@@ -1,0 +1,194 @@
+"""The decluttering loop: records that add up, protocols, determinism, resuming, reset wiring and clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+import configs
+from configs import InputError
+from evonerf.cli import main
+from evonerf.config import Config
+from evonerf.declutter import loop
+from evonerf.declutter.loop import changed_boxes, run_round, steps_per_frame
+from evonerf.declutter.methods import Method, OraclePerception, build_method
+from evonerf.declutter.run import plan_rounds, read_records, run_declutter
+from evonerf.declutter.table import SimTable
+from evonerf.planners import AnalyticPlanner
+from radnet.heightmap import HeightmapSpec
+from radnet.model import RadNet, save
+
+TINY = {
+    "trajectory": {"n_views": 4, "width_px": 32, "height_px": 18},
+    "render": {"spp": 1},
+    "heightmap": {"size_px": 64, "metres_per_px": 0.009},
+    "radnet": {"location_widths": [2, 4], "rotation_widths": [2, 2, 2, 2]},
+    "nerf": {
+        "grid_resolution": 16,
+        "rays_per_batch": 128,
+        "max_samples_per_batch": 4096,
+        "tv_points": 64,
+        "tv_weight": 0.0,
+        "background": "black",
+        "marching_steps": 128,
+        "grid_warmup_steps": 4,
+    },
+    "planner": {"analytic": {"max_candidates": 4000, "n_refine": 8}},
+    "declutter": {
+        "nerf_step_s": 0.25,
+        "frame_interval_s": 0.5,
+        "early_stop_every": 2,
+        "early_stop_min_frames": 2,
+        "n_scenes": 1,
+        "n_objects": 2,
+        "pictures": False,
+    },
+}
+
+
+def _config(**declutter) -> Config:
+    data = configs.merge(configs.load_preset("cpu"), TINY)
+    data = configs.merge(data, {"declutter": declutter})
+    return configs.from_dict(Config, data)
+
+
+@pytest.fixture(scope="module")
+def net():
+    return RadNet(_config().radnet)
+
+
+def _box() -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=(0.04, 0.04, 0.08)).apply_translation((0.0, 0.0, 0.04))
+
+
+def _analytic_oracle(name, config, net, seed):
+    """Ground-truth heights and the analytic planner: real parts that lift boxes, so rounds have successes."""
+    method = build_method("oracle", config, net, seed)
+    spec = HeightmapSpec.from_config(config.heightmap)
+    return Method(name, OraclePerception(config, spec), AnalyticPlanner.from_config(config), method.judge)
+
+
+def _check_adds_up(grasps, rounds, summary):
+    for r in rounds:
+        mine = [g for g in grasps if (g["method"], g["capture"], g["scene"]) == (r["method"], r["capture"], r["scene"])]
+        assert [g["attempt"] for g in mine] == list(range(r["attempts"]))
+        assert r["successes"] == r["cleared"] == sum(g["success"] for g in mine)
+        assert r["cleared_all"] == (r["cleared"] == r["n_objects"])
+        assert r["frames_captured"] == sum(g["frames_captured"] for g in mine)
+        assert r["nerf_steps"] == sum(g["nerf_steps"] for g in mine)
+    for method, m in summary.items():
+        mg = [g for g in grasps if g["method"] == method]
+        mr = [r for r in rounds if r["method"] == method]
+        assert m["grasps"] == len(mg)
+        assert m["success_rate"] == pytest.approx(sum(g["success"] for g in mg) / len(mg))
+        assert m["cleared_rate"] == pytest.approx(sum(r["cleared"] for r in mr) / sum(r["n_objects"] for r in mr))
+
+
+def test_boxes_are_cleared_and_the_records_add_up(tmp_path, net, monkeypatch):
+    monkeypatch.setattr(loop, "build_method", _analytic_oracle)
+    config = _config(methods=("oracle",), n_objects=2, scene_type="packed")
+    summary = run_declutter(config, net, tmp_path, meshes={"box": _box()}, progress=False)
+    grasps, rounds = read_records(tmp_path)
+    assert len(rounds) == 1 and rounds[0]["end"] == "cleared" and rounds[0]["cleared"] == 2
+    assert all(g["object_kind"] == "box" for g in grasps)
+    _check_adds_up(grasps, rounds, summary)
+    assert json.loads((tmp_path / "metrics.json").read_text())["oracle"]["no_capture"]["grasps"] == len(grasps)
+    assert "| box |" in (tmp_path / "summary.md").read_text()
+
+
+@pytest.mark.parametrize("protocol", ["evonerf", "vgn"])
+def test_protocols_end_rounds_as_they_say(net, protocol):
+    config = _config(protocol=protocol, n_objects=3)
+    grasps, record = run_round(config, net, "oracle", "none", 0)
+    failures = [not g["success"] for g in grasps]
+    if protocol == "evonerf":
+        assert record["attempts"] == 3 or record["end"] == "cleared"
+    else:
+        assert record["end"] == "cleared" or failures[-2:] == [True, True]
+        assert not any(failures[i] and failures[i + 1] for i in range(len(failures) - 2))
+    assert record["cleared"] == sum(g["success"] for g in grasps)
+
+
+def test_same_seed_gives_the_same_records(tmp_path, net):
+    config = _config(methods=("scratch", "rgbd"), captures=("early",), n_objects=1)
+    runs = []
+    for name in ("a", "b"):
+        run_declutter(config, net, tmp_path / name, progress=False)
+        grasps, rounds = read_records(tmp_path / name)
+        runs.append([{k: v for k, v in r.items() if k != "compute_s"} for r in grasps + rounds])
+    assert runs[0] == runs[1]
+    scratch = [r for r in runs[0] if r["method"] == "scratch" and "attempt" in r]
+    assert all(r["nerf_steps"] == r["frames_captured"] * steps_per_frame(config) for r in scratch)
+    assert all(1 <= r["frames_captured"] <= 4 for r in scratch)
+
+
+def test_a_killed_run_resumes_and_a_changed_config_is_refused(tmp_path, net):
+    config = _config(methods=("oracle", "rgbd"), captures=("full",), n_objects=1)
+    run_declutter(config, net, tmp_path, progress=False)
+    complete = read_records(tmp_path)
+    lines = (tmp_path / "rounds.jsonl").read_text().splitlines()
+    (tmp_path / "rounds.jsonl").write_text(lines[0] + "\n" + lines[1][:20])  # killed while writing round 2
+    run_declutter(config, net, tmp_path, progress=False)
+    resumed = read_records(tmp_path)
+    strip = lambda records: [{k: v for k, v in r.items() if k != "compute_s"} for r in records]  # noqa: E731
+    assert strip(resumed[0]) == strip(complete[0]) and strip(resumed[1]) == strip(complete[1])
+    with pytest.raises(InputError, match="different config"):
+        run_declutter(_config(methods=("oracle", "rgbd"), captures=("full",), n_objects=2), net, tmp_path)
+
+
+def test_changed_boxes_cover_removed_and_moved_objects():
+    box = np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]])
+    moved = box + [0.05, 0.0, 0.0]
+    before = {1: box, 2: box + 1.0, 3: box - 1.0}
+    after = {2: box + 1.0, 3: moved - 1.0}
+    got = changed_boxes(before, after, margin_m=0.01, tol_m=0.005)
+    assert len(got) == 3
+    np.testing.assert_allclose(got[0][0], box[0] - 0.01)
+    np.testing.assert_allclose(got[2][1], moved[1] - 1.0 + 0.01)
+    assert changed_boxes(before, before, 0.01, 0.005) == []
+
+
+def test_a_pile_settles_on_the_table():
+    config = _config(scene_type="pile")
+    table = SimTable(7, 3, config.scene, config.render, config.sim, config.grasps.gripper, config.declutter)
+    try:
+        lows = [lo[2] for lo, _ in table.boxes().values()]
+        assert len(lows) == 3 and min(lows) > -0.01 and max(lows) < 0.2
+    finally:
+        table.close()
+
+
+def test_bad_inputs_are_clear_errors(tmp_path):
+    with pytest.raises(InputError, match="unknown method"):
+        plan_rounds(_config(methods=("dexnet",)))
+    with pytest.raises(InputError, match="nerf_step_s"):
+        steps_per_frame(_config(nerf_step_s=0.0))
+    (tmp_path / "meshes").mkdir()
+    base = ["declutter", "--out", str(tmp_path / "run"), "--no-progress", "--scenes", "1", "--objects", "1"]
+    missing = base + ["--checkpoint", str(tmp_path / "none.ckpt")]
+    assert main(missing) == 2
+    empty = base + ["--objects-dir", str(tmp_path / "meshes")]
+    assert main(empty) == 2
+
+
+def test_missing_checkpoint_and_empty_objects_folder_messages(tmp_path, capsys):
+    (tmp_path / "meshes").mkdir()
+    base = ["declutter", "--out", str(tmp_path / "run"), "--no-progress"]
+    main(base + ["--checkpoint", str(tmp_path / "none.ckpt")])
+    assert "none.ckpt does not exist" in capsys.readouterr().err
+    main(base + ["--objects-dir", str(tmp_path / "meshes")])
+    assert "contains no" in capsys.readouterr().err
+
+
+def test_cli_runs_a_tiny_round_with_pictures(tmp_path, net):
+    config_file = tmp_path / "tiny.yaml"
+    configs.atomic_write(config_file, json.dumps(configs.merge(TINY, {"declutter": {"pictures": True}})))
+    save(net, tmp_path / "net.ckpt")
+    out = tmp_path / "run"
+    argv = ["declutter", "--config", str(config_file), "--checkpoint", str(tmp_path / "net.ckpt"), "--out", str(out)]
+    argv += ["--methods", "oracle", "--scenes", "1", "--objects", "1", "--no-progress"]
+    assert main(argv) == 0
+    grasps, rounds = read_records(out)
+    assert len(rounds) == 1 and all((out / g["picture"]).is_file() for g in grasps)
+    assert (out / "rates.png").is_file() and (out / "summary.md").is_file()
