@@ -192,3 +192,21 @@ def test_cli_runs_a_tiny_round_with_pictures(tmp_path, net):
     grasps, rounds = read_records(out)
     assert len(rounds) == 1 and all((out / g["picture"]).is_file() for g in grasps)
     assert (out / "rates.png").is_file() and (out / "summary.md").is_file()
+
+
+def test_d3_scene_has_three_glasses_each_way_on_the_table():
+    from evonerf.declutter.d3 import d3_scene
+
+    scene, poses = d3_scene(np.random.default_rng(0))
+    assert poses.count("upside_down") == 3 and poses.count("upright") == 3
+    for obj, pose in zip(scene.objects, poses, strict=True):
+        lo, hi = obj.world_mesh().bounds
+        assert abs(lo[2]) < 1e-9
+        assert (obj.T_world_obj[2, 2] < 0) == (pose == "upside_down")
+        assert (obj.T_world_obj[1, 3] > 0) == (pose == "upside_down")
+    boxes = [o.world_mesh().bounds for o in scene.objects]
+    assert all(
+        a[1][0] < b[0][0] or b[1][0] < a[0][0] or a[1][1] < b[0][1] or b[1][1] < a[0][1]
+        for i, a in enumerate(boxes)
+        for b in boxes[i + 1 :]
+    )
