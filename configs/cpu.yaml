@@ -21,3 +21,4 @@ dataset:                      # fewer rendered views than the 52 recorded ones, 
   n_views: 24
 declutter:
   nerf_step_s: 0.06             # one cpu-preset NeRF step on 2 cores (python -m bench.nerf): 8 steps between frames
+  early_stop_every: 8           # a 128² heightmap render + Rad-Net costs several NeRF steps' time on 2 cores: 6 checks a pass

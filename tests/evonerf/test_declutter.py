@@ -210,3 +210,55 @@ def test_d3_scene_has_three_glasses_each_way_on_the_table():
         for i, a in enumerate(boxes)
         for b in boxes[i + 1 :]
     )
+
+
+class _AnalyticTable:
+    """The NeRF tests' exact sphere-on-a-checkered-table scene as a table the loop can photograph."""
+
+    def __init__(self):
+        self.sphere = True
+
+    def render(self, camera, seed):
+        from nerf_scenes import TABLE_HALF_M, render_view, shade
+
+        if self.sphere:
+            return render_view(camera)[0]
+        o, d = camera.pixel_rays()
+        down = d[:, 2] < -1e-9
+        t = np.where(down, -o[:, 2] / np.where(down, d[:, 2], -1.0), np.inf)
+        points = o + d * np.where(np.isfinite(t), t, 0.0)[:, None]
+        hit = np.isfinite(t) & (np.abs(points[:, :2]) < TABLE_HALF_M).all(-1)
+        rgb = np.where(hit[:, None], shade(points, np.zeros(len(t), bool)), 0.0)
+        return rgb.reshape(camera.height, camera.width, 3).astype(np.float32)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not hasattr(__import__("evonerf.nerf.trainer").nerf.trainer.NeRFTrainer, "reset_region"),
+    reason="needs NeRFTrainer.reset_region (the evolve branch)",
+)
+def test_a_removed_object_renders_as_empty_table_after_the_reset_and_a_few_frames():
+    from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, ring_cameras
+
+    from evonerf.declutter.methods import NeRFPerception
+
+    nerf = {"grid_resolution": 32, "grid_warmup_steps": 64, "rays_per_batch": 512, "max_samples_per_batch": 12288}
+    nerf |= {"tv_points": 512, "render_chunk_rays": 2048, "tv_weight": 0.0, "background": "black"}
+    config = configs.from_dict(Config, {"nerf": nerf, "heightmap": {"size_px": 32, "metres_per_px": 0.01}})
+    spec = HeightmapSpec.from_config(config.heightmap)
+    u, v = (int(round(float(c))) for c in spec.world_to_pixel(SPHERE_CENTRE[0], SPHERE_CENTRE[1]))
+    table, perception = _AnalyticTable(), NeRFPerception(config, spec, seed=0, evolving=True)
+    cameras = ring_cameras(24)
+    perception.begin_pass()
+    for camera in cameras[:16]:
+        perception.observe(table, camera, camera.T_world_cam, 0)
+    perception.train(300)
+    assert perception.heightmap(table)[v, u] > 0.12  # the sphere's top is 0.16 m up
+    lo, hi = SPHERE_CENTRE - SPHERE_RADIUS, SPHERE_CENTRE + SPHERE_RADIUS
+    table.sphere = False
+    perception.scene_changed(changed_boxes({1: np.stack([lo, hi])}, {}, 0.02, 0.005))
+    perception.begin_pass()
+    for camera in cameras[16:]:
+        perception.observe(table, camera, camera.T_world_cam, 0)
+    perception.train(100)
+    assert abs(float(np.nan_to_num(perception.heightmap(table)[v, u]))) < 0.02
