@@ -6,7 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from configs import InputError
 from evonerf.config import Config
 
 COMMAND = ("declutter",)
@@ -38,15 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_radnet(path: Path | None, device: str = "cpu"):
-    """The Rad-Net of `path`, or the shipped checkpoint; a clear error when there is none."""
+    """The Rad-Net of `path`, or the shipped checkpoint (`radnet.load()` names it when it is missing)."""
     import radnet
 
-    if path is not None:
-        return radnet.load(path, map_location=device)
-    try:
-        return radnet.load()
-    except TypeError:  # a radnet without a shipped checkpoint takes no default
-        raise InputError("no Rad-Net checkpoint ships with this install; pass --checkpoint PATH") from None
+    return radnet.load(path, map_location=device)
 
 
 def _apply_arguments(args: argparse.Namespace, config: Config) -> None:
