@@ -42,8 +42,14 @@ class TrainConfig:
     """scene array the nets read: heightmap_nerf (what the robot sees) or heightmap_gt — DESIGN.md dataset format"""
     train_split: str = "train"
     """index.jsonl split used for training"""
-    val_split: str = "val"
-    """index.jsonl split used for validation, checkpoint selection and pictures"""
+    val_split: str = "test"
+    """index.jsonl split used for validation, checkpoint selection and pictures — test, the split
+    `evonerf dataset generate` holds out (Evo-NeRF B)"""
+    val_data: str = ""
+    """dataset folder to validate on instead of the training folder (e.g. NeRF-depth scenes of another seed);
+    empty: the training folder"""
+    val_heightmap_key: str = ""
+    """scene array validation reads (e.g. heightmap_nerf while training on heightmap_gt); empty: heightmap_key"""
     match_radius_px: int = 2
     """a predicted grasp takes the best ground-truth quality among labels this close and in its angle bin,
     pixels — our choice (9 mm at 4.5 mm/px)"""

@@ -36,6 +36,7 @@ class SceneSamples(Dataset):
         multiple_px: heightmap sides must be multiples of this.
         augment: apply the C.3 location augmentation.
         seed: seed of the augmentation.
+        heightmap_key: the scene array to read (default: config.heightmap_key).
     """
 
     def __init__(
@@ -47,8 +48,10 @@ class SceneSamples(Dataset):
         multiple_px: int,
         augment: bool,
         seed: int,
+        heightmap_key: str = "",
     ):
         self.root, self.entries, self.config = Path(root), entries, config
+        self.heightmap_key = heightmap_key or config.heightmap_key
         self.bins, self.multiple_px, self.augment, self.seed = bins, multiple_px, augment, seed
         self.predict = PredictConfig()
         self.epoch = 0
@@ -59,7 +62,7 @@ class SceneSamples(Dataset):
 
     def scene(self, index: int):
         """The raw `SceneData` of sample `index`."""
-        return load_scene(self.root, self.entries[index], self.config.heightmap_key)
+        return load_scene(self.root, self.entries[index], self.heightmap_key)
 
     def __getitem__(self, index: int) -> dict:
         entry = self.entries[index]
@@ -115,7 +118,7 @@ def collate(samples: list[dict]) -> dict:
 
 
 class RadNetDataModule(L.LightningDataModule):
-    """Train and validation splits of one dataset folder.
+    """The train split of a dataset folder and the validation split of it or of `config.val_data`.
 
     Raises:
         InputError: (at construction) the folder is not a dataset or a split has no complete scene.
@@ -127,8 +130,16 @@ class RadNetDataModule(L.LightningDataModule):
         self.train_set = SceneSamples(
             self.root, read_index(self.root, config.train_split), config, bins, multiple_px, True, seed
         )
+        val_root = Path(config.val_data) if config.val_data else self.root
         self.val_set = SceneSamples(
-            self.root, read_index(self.root, config.val_split), config, bins, multiple_px, False, seed
+            val_root,
+            read_index(val_root, config.val_split),
+            config,
+            bins,
+            multiple_px,
+            False,
+            seed,
+            config.val_heightmap_key,
         )
 
     def train_dataloader(self) -> DataLoader:

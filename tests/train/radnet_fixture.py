@@ -96,7 +96,7 @@ def write_fixture_dataset(
         np.savez_compressed(
             root / file, heightmap_nerf=nerf, heightmap_gt=gt, grasps=grasps, quality=quality, meta=json.dumps(meta)
         )
-        split = "train" if index < n_train else "val"
+        split = "train" if index < n_train else "test"
         lines.append(
             json.dumps(
                 {
@@ -110,6 +110,6 @@ def write_fixture_dataset(
             )
         )
     (root / "index.jsonl").write_text("\n".join(lines) + "\n")
-    summary = {"version": 1, "generator": "tests fixture", "counts": {"train": n_train, "val": n_val}}
+    summary = {"version": 1, "generator": "tests fixture", "counts": {"train": n_train, "test": n_val}}
     (root / "dataset.yaml").write_text(yaml.safe_dump(summary))
     return root

@@ -125,3 +125,20 @@ def test_targets_take_the_best_label():
     assert rot[0].tolist() == pytest.approx([0.6, -1, -1, -1, 0.9, -1, -1, -1])
     table = targets.match_map(grasps, quality, (8, 8), 8, radius_px=1)
     assert table[4, 4, 4] == pytest.approx(0.9) and table[6, 3, 4] == 0.0
+
+
+def test_validation_can_read_another_folder_and_heightmap(dataset, tmp_path):
+    """Train on one dataset's heightmap_gt, validate on another dataset's heightmap_nerf (its test split)."""
+    from train.data import RadNetDataModule
+
+    other = write_fixture_dataset(tmp_path / "other", n_train=2, n_val=3, seed=1)
+    overrides = {
+        "train": {"heightmap_key": "heightmap_gt", "val_data": str(other), "val_heightmap_key": "heightmap_nerf"}
+    }
+    config = configs.resolve(Config, "cpu", configs.merge(TINY, overrides))
+    data = RadNetDataModule(dataset, config.train, bins=8, multiple_px=8, seed=0)
+    assert (len(data.train_set), len(data.val_set)) == (32, 3)
+    with np.load(other / data.val_set.entries[0].file) as arrays:
+        np.testing.assert_array_equal(data.val_set.scene(0).heightmap_m, arrays["heightmap_nerf"])
+    with np.load(dataset / data.train_set.entries[0].file) as arrays:
+        np.testing.assert_array_equal(data.train_set.scene(0).heightmap_m, arrays["heightmap_gt"])
