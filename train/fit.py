@@ -3,6 +3,7 @@
 `fit(config, data, out)` writes into `out`: `checkpoints/best.ckpt` (highest `val/top1_quality`) and
 `checkpoints/last.ckpt`, CSV logs (`logs/csv/`) and TensorBoard logs (`logs/tensorboard/`), `metrics.json`
 (the best checkpoint's validation metrics, throughput, wall time) and `val_<scene>.png` pictures.
+`evaluate(config, checkpoint, data, out)` scores any checkpoint on a dataset's validation split the same way.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ import configs
 import radnet
 from radnet.heightmap import HeightmapSpec
 from radnet.inference import predict, predict_maps
-from train.data import RadNetDataModule
+from train.data import RadNetDataModule, SceneSamples, collate
+from train.dataset import read_index
 from train.module import RadNetModule
 from train.pictures import draw_grasps
 
-__all__ = ["fit", "Throughput"]
+__all__ = ["fit", "evaluate", "Throughput"]
 
 log = logging.getLogger(__name__)
 
@@ -114,18 +116,59 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
         "wall_s": wall_s,
         "val": val,
     }
-    result["pictures"] = _pictures(best, datamodule, config, out)
+    result["pictures"] = _pictures(best, datamodule.val_set, config, out)
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
 
 
-def _pictures(checkpoint: Path, datamodule: RadNetDataModule, config, out: Path) -> list[str]:
+def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) -> dict[str, Any]:
+    """Validation metrics of a Rad-Net checkpoint on `data`'s `train.val_split` (heightmap `train.val_heightmap_key`
+    or `train.heightmap_key`), written with pictures to `out/metrics.json`; returns that content.
+
+    Raises:
+        InputError: the checkpoint or dataset is missing or malformed, or the split is empty.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tc = config.train
+    net = radnet.load(checkpoint)
+    module = RadNetModule(net.config, tc, seed=config.seed)
+    module.net = net
+    val_set = SceneSamples(
+        Path(data),
+        read_index(data, tc.val_split),
+        tc,
+        net.bins,
+        net.multiple_px,
+        False,
+        config.seed,
+        tc.val_heightmap_key,
+    )
+    loader = torch.utils.data.DataLoader(val_set, batch_size=tc.location_batch_size, collate_fn=collate)
+    trainer = L.Trainer(
+        accelerator="cpu", devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
+    )
+    validated = trainer.validate(module, dataloaders=loader, verbose=False)
+    result = {
+        "checkpoint": str(checkpoint),
+        "data": str(data),
+        "split": tc.val_split,
+        "heightmap_key": val_set.heightmap_key,
+        "scenes": len(val_set),
+        "val": {k.removeprefix("val/"): v for k, v in _plain(validated[0]).items()},
+    }
+    result["pictures"] = _pictures(Path(checkpoint), val_set, config, out)
+    configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def _pictures(checkpoint: Path, val_set: SceneSamples, config, out: Path) -> list[str]:
     """Draw the first `n_pictures` validation scenes with the best checkpoint's heatmap and top-5 grasps."""
     net = radnet.load(checkpoint).export()
     names = []
-    for index in range(min(config.train.n_pictures, len(datamodule.val_set))):
-        entry = datamodule.val_set.entries[index]
-        scene = datamodule.val_set.scene(index)
+    for index in range(min(config.train.n_pictures, len(val_set))):
+        entry = val_set.entries[index]
+        scene = val_set.scene(index)
         metres_per_px = float(scene.meta.get("metres_per_px", config.heightmap.metres_per_px))
         heatmap = predict_maps(net, scene.heightmap_m, config.predict)
         grasps = predict(net, scene.heightmap_m, metres_per_px, k=5, config=config.predict)

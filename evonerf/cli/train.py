@@ -26,13 +26,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, required=True, help="Rad-Net dataset folder (dataset.yaml, index.jsonl)")
     parser.add_argument("--out", type=Path, required=True, help="run folder for checkpoints, logs, metrics, pictures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--evaluate",
+        type=Path,
+        metavar="CKPT",
+        help="do not train: score this checkpoint on --data's train.val_split and write metrics.json and pictures",
+    )
 
 
 def run(args: argparse.Namespace, config: Config) -> None:
-    from train.fit import fit  # Lightning loads only when a training run starts
+    from train.fit import evaluate, fit  # Lightning loads only when a training run starts
 
     args.out.mkdir(parents=True, exist_ok=True)
     configs.save_yaml(config, args.out / "config.yaml")
+    if args.evaluate is not None:
+        result = evaluate(config, args.evaluate, args.data, args.out)
+        print(
+            json.dumps(
+                {
+                    "scenes": result["scenes"],
+                    **{k: result["val"].get(k) for k in ("top1_quality", "top1_quality_random")},
+                }
+            )
+        )
+        return
     result = fit(config, args.data, args.out, preset=str(args.preset), progress=not args.no_progress)
     val = result["val"]
     print(

@@ -56,6 +56,12 @@ def test_cli_train_then_predict(dataset, tmp_path, capsys):
     assert main(argv) == 0
     saved = configs.load_preset(run / "config.yaml")
     assert saved["train"]["epochs"] == 1 and saved["train"]["lr_decay"] == 0.994  # radnet.yaml applied
+    fitted = json.loads((run / "metrics.json").read_text())
+    best = run / fitted["best_checkpoint"]
+    assert main(["train", "--data", str(dataset), "--out", str(tmp_path / "eval"), "--evaluate", str(best)]) == 0
+    scored = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert scored["scenes"] == fitted["val_scenes"]
+    assert scored["val"]["top1_quality"] == pytest.approx(fitted["val"]["top1_quality"], abs=1e-6)
     heightmap = np.load(dataset / "scenes" / "000040.npz")["heightmap_nerf"]
     np.save(tmp_path / "h.npy", heightmap)
     out = tmp_path / "pred"
