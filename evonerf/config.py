@@ -13,7 +13,7 @@ from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
-from evonerf.nerf.config import NeRFConfig
+from evonerf.nerf.config import EvolveConfig, NeRFConfig
 from evonerf.planners.config import PlannerConfig
 from evonerf.rgbd import RGBDConfig
 from evonerf.sim.config import SimConfig
@@ -42,6 +42,7 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     nerf: NeRFConfig = field(default_factory=NeRFConfig)
+    evolve: EvolveConfig = field(default_factory=EvolveConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["NeRFConfig"]
+__all__ = ["NeRFConfig", "EvolveConfig"]
 
 
 @dataclass
@@ -102,3 +102,33 @@ class NeRFConfig:
     """training steps of `evonerf nerf fit` — our choice (Evo-NeRF B's dataset NeRFs use 1000)"""
     holdout_every: int = 8
     """every this-th frame is held out for evaluation by `evonerf nerf fit` — our choice (LLFF-style 1/8)"""
+    frame_sampling: Literal["uniform", "least_seen"] = "least_seen"
+    """how a training ray picks its frame: uniform, or least_seen — frame i with probability ∝ 1 / (1 + e_i),
+    e_i = rays drawn from it so far / its trainable pixels (its epochs), so new frames catch up — our choice"""
+    reset_open_steps: int = 256
+    """after `reset_region`, its cells stay marched this many steps whatever the grid says, so new frames can
+    both clear the density left there and grow what is new — our choice (one Instant-NGP warm-up)"""
+    depth_rank_weight: float = 0.0
+    """weight of RGBGrasp's depth-rank loss against a relative-depth prior — 0 (off); RGBGrasp names no value"""
+    depth_rank_margin_m: float = 0.001
+    """margin of the depth-rank hinge, metres — 1 mm, our choice (RGBGrasp's value was lost in the text)"""
+
+
+@dataclass
+class EvolveConfig:
+    """The evolving NeRF between grasps: the box a removed object leaves, and change detection."""
+
+    reset_margin_m: float = 0.02
+    """the reset box reaches this far past the removed object's footprint and the open jaws, metres — our choice"""
+    reset_height_m: float = 0.35
+    """top of the reset box above the table, metres — 0.35 m, the height above which depth ignores density
+    (Evo-NeRF C.1)"""
+    reset_below_m: float = 0.02
+    """bottom of the reset box below the table top, metres, so the table under the object is re-learned — our choice"""
+    change_threshold: float = 0.15
+    """a pixel of a new frame disagrees with the NeRF's render when the mean absolute RGB difference exceeds
+    this, colour units — our choice (well above the ≈0.03 of a converged render)"""
+    change_min_pixels: int = 12
+    """a disagreement blob of fewer pixels in a view is noise and ignored — our choice"""
+    change_min_views: int = 2
+    """a table cell is changed when at least this many new views disagree over it — our choice"""

@@ -1,4 +1,4 @@
-"""Training losses: Huber photometric loss and Evo-NeRF A.3's total-variation regulariser on density."""
+"""Training losses: Huber photometric loss, Evo-NeRF A.3's TV regulariser on density, RGBGrasp's depth rank."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import torch
 
 from evonerf.nerf.occupancy import OccupancyGrid
 
-__all__ = ["huber", "sample_tv_points", "tv_loss"]
+__all__ = ["huber", "sample_tv_points", "tv_loss", "depth_rank_loss"]
 
 
 def huber(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tensor:
@@ -43,3 +43,20 @@ def tv_loss(sigmas: torch.Tensor, weight: float) -> torch.Tensor:
     """weight / N · Σ |σ(p) − σ(p')| over the N pairs of (2N,) densities from `sample_tv_points`."""
     n = sigmas.shape[0] // 2
     return (weight / max(n, 1)) * (sigmas[:n] - sigmas[n:]).abs().sum()
+
+
+def depth_rank_loss(
+    depth_a: torch.Tensor, depth_b: torch.Tensor, prior_a: torch.Tensor, prior_b: torch.Tensor, margin: float
+) -> torch.Tensor:
+    """RGBGrasp's depth-rank hinge: mean over pairs of max(0, D_near − D_far + margin).
+
+    For each pair the prior (relative depth, larger = farther; only its order counts) names the nearer
+    pixel; the rendered depths (P,) are penalised when they put it farther, or nearer by less than `margin`.
+    Pairs the prior ties on are skipped.
+    """
+    a_nearer = prior_a < prior_b
+    untied = prior_a != prior_b
+    d_near = torch.where(a_nearer, depth_a, depth_b)
+    d_far = torch.where(a_nearer, depth_b, depth_a)
+    hinge = torch.relu(d_near - d_far + margin)[untied]
+    return hinge.mean() if hinge.numel() else hinge.sum()

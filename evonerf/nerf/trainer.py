@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -20,12 +21,13 @@ from configs import InputError
 from evonerf.camera import Camera
 from evonerf.nerf.config import NeRFConfig
 from evonerf.nerf.field import NeRFField, spherical_harmonics
-from evonerf.nerf.losses import huber, sample_tv_points, tv_loss
-from evonerf.nerf.occupancy import OccupancyGrid
+from evonerf.nerf.losses import depth_rank_loss, huber, sample_tv_points, tv_loss
+from evonerf.nerf.occupancy import UNSEEN, OccupancyGrid
 from evonerf.nerf.optim import FusedAdam
 from evonerf.nerf.render import (
     accumulate_along_rays,
     depth_at_transmittance,
+    ray_aabb,
     step_boundaries,
     transmittance_and_alpha,
 )
@@ -86,6 +88,14 @@ class NeRFTrainer:
         self.poses: list[torch.Tensor] = []
         self.step = 0
         self.points_trained = 0
+        # The evolving NeRF: which pixels still train, how often each frame was drawn, reset cells held open.
+        self._trainable: list[torch.Tensor] = []
+        self.rays_drawn = torch.zeros(0, device=self.device)
+        self._open_cells = torch.zeros_like(self.grid.occupied)
+        self._open_until = 0
+        self.relative_depths: list[torch.Tensor | None] = []
+        self.depth_prior: Callable[[np.ndarray], np.ndarray] | None = None
+        """image (H, W, 3) → relative depth (H, W), larger = farther; `add_frame` calls it when set"""
         self.train_seconds = 0.0
 
     # -- frames ---------------------------------------------------------------------------------
@@ -93,8 +103,15 @@ class NeRFTrainer:
     def n_frames(self) -> int:
         return len(self.images)
 
-    def add_frame(self, image: np.ndarray, T_world_cam: np.ndarray, K: np.ndarray) -> int:
-        """Add a posed RGB view (H, W, 3) in [0, 1] (or uint8); returns its frame index."""
+    def add_frame(
+        self, image: np.ndarray, T_world_cam: np.ndarray, K: np.ndarray, relative_depth: np.ndarray | None = None
+    ) -> int:
+        """Add a posed RGB view (H, W, 3) in [0, 1] (or uint8); returns its frame index.
+
+        Training may go on between calls: earlier frames keep their refined poses and the optimisers
+        their state. `relative_depth` (H, W), larger = farther, feeds the depth-rank loss; without it
+        `depth_prior(image)` gives it when set.
+        """
         image = np.asarray(image)
         if image.ndim != 3 or image.shape[2] not in (3, 4):
             raise InputError(f"frame image must be (H, W, 3), got shape {image.shape}")
@@ -115,6 +132,7 @@ class NeRFTrainer:
         self.pose_deltas.append(delta)
         self.camera_optimizer.add_param_group({"params": [delta]})
         self.grid.mark_visible(camera.K, camera.T_world_cam, camera.width, camera.height)
+        self._add_frame_state(image, relative_depth)
         return self.n_frames - 1
 
     def refined_pose(self, index: int) -> np.ndarray:
@@ -145,6 +163,7 @@ class NeRFTrainer:
         self.grid.update(
             self._density, self.step < self.config.grid_warmup_steps, self.config.grid_sample_fraction, self.generator
         )
+        self._hold_reset_cells_open()
 
     def train(self, steps: int, progress: bool = False) -> dict:
         """Run `steps` training steps (any number, as often as wanted); returns the last step's stats."""
@@ -166,11 +185,9 @@ class NeRFTrainer:
         return stats
 
     def _sample_rays(self, n: int) -> tuple[torch.Tensor, ...]:
-        h, w, _ = self.images[0].shape
-        g, dev = self.generator, self.device
-        frames = torch.randint(0, self.n_frames, (n,), generator=g, device=dev)
-        u = torch.randint(0, w, (n,), generator=g, device=dev)
-        v = torch.randint(0, h, (n,), generator=g, device=dev)
+        dev = self.device
+        frames, u, v = self._sample_pixels(n)
+        self._batch_pixels = (frames, u, v)
         K = self._Ks[frames]
         d_cam = torch.stack(
             [(u + 0.5 - K[:, 0, 2]) / K[:, 0, 0], (v + 0.5 - K[:, 1, 2]) / K[:, 1, 1], torch.ones(n, device=dev)], -1
@@ -213,6 +230,8 @@ class NeRFTrainer:
         rgb = rgb + (1.0 - opacity) * background
         photometric = huber(rgb, target, cfg.huber_delta)
         loss = photometric
+        if cfg.depth_rank_weight > 0:
+            loss = loss + cfg.depth_rank_weight * self._depth_rank_term(weights, t_starts, t_ends, ray_idx, n_rays)
         if n_tv:
             loss = loss + tv_loss(sigmas[sigmas.shape[0] - n_tv :], cfg.tv_weight)
         refine = cfg.refine_cameras and self.step % cfg.camera_update_every == 0
@@ -230,6 +249,119 @@ class NeRFTrainer:
             "samples": int(points.shape[0]),
             "rays": n_rays,
         }
+
+    # -- the evolving NeRF: frame sampling, occupancy-masked reset, depth rank ------------------
+    def _add_frame_state(self, image: np.ndarray, relative_depth: np.ndarray | None) -> None:
+        h, w, _ = image.shape
+        self._trainable.append(torch.ones(h, w, dtype=torch.bool, device=self.device))
+        self._trainable_stack = torch.stack(self._trainable)
+        self.rays_drawn = torch.cat([self.rays_drawn, torch.zeros(1, device=self.device)])
+        if relative_depth is None and self.depth_prior is not None:
+            relative_depth = self.depth_prior(image)
+        if relative_depth is not None:
+            relative_depth = np.asarray(relative_depth, dtype=np.float32)
+            if relative_depth.shape != (h, w):
+                raise InputError(f"relative depth has shape {relative_depth.shape}, the frame is {(h, w)}")
+            relative_depth = torch.from_numpy(np.ascontiguousarray(relative_depth)).to(self.device)
+        self.relative_depths.append(relative_depth)
+        if any(d is not None for d in self.relative_depths):
+            nan = torch.full((h, w), math.nan, device=self.device)
+            self._relative_depths = torch.stack([nan if d is None else d for d in self.relative_depths])
+
+    def trainable_pixels(self, index: int) -> torch.Tensor:
+        """(H, W) bool: the pixels of frame `index` that still train (False where they saw a reset box)."""
+        return self._trainable[index]
+
+    def frame_weights(self) -> torch.Tensor:
+        """(N,) probability that a training ray comes from each frame (`frame_sampling`'s rule)."""
+        n_trainable = self._trainable_stack.reshape(self.n_frames, -1).sum(1).float()
+        if self.config.frame_sampling == "least_seen":
+            weights = 1.0 / (1.0 + self.rays_drawn / n_trainable.clamp(min=1.0))
+        else:
+            weights = torch.ones(self.n_frames, device=self.device)
+        weights = weights * (n_trainable > 0)
+        if not weights.any():
+            raise InputError("NeRFTrainer: no frame has a trainable pixel left (every pixel crosses a reset box)")
+        return weights / weights.sum()
+
+    def _sample_pixels(self, n: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Frame, column and row (each (n,)) of training rays: frames by `frame_weights`, trainable pixels uniform."""
+        h, w = self._trainable_stack.shape[1:]
+        trainable = self._trainable_stack.reshape(self.n_frames, -1).float()
+        per_pixel = (self.frame_weights() / trainable.sum(1).clamp(min=1.0))[:, None] * trainable
+        flat = torch.multinomial(per_pixel.reshape(-1), n, replacement=True, generator=self.generator)
+        frames, pixel = flat // (h * w), flat % (h * w)
+        self.rays_drawn += torch.bincount(frames, minlength=self.n_frames).float()
+        return frames, pixel % w, pixel // w
+
+    @torch.no_grad()
+    def reset_region(self, box_min: np.ndarray, box_max: np.ndarray) -> int:
+        """Forget what the NeRF knows inside an axis-aligned world box (an object left it); returns cells reset.
+
+        Three things, so the next frames alone decide what is there:
+        - occupancy: every seen cell whose centre is in the box is emptied (value 0; unseen cells stay unseen);
+        - evidence: pixels of the frames added so far whose rays cross the box stop training (they saw the old
+          scene there; the rest of each frame still trains);
+        - the network's density: the hash features are shared across space, so nothing is re-initialised
+          (that would damage the neighbours that collide with them); instead the box's cells are marched for
+          `reset_open_steps` steps whatever density the grid reads, so the new frames' photometric loss drives
+          the density left there to what they show, and can grow what has moved in. After that the grid's
+          ordinary decayed-max rule takes over.
+        """
+        lo = torch.as_tensor(np.asarray(box_min, dtype=np.float32), device=self.device)
+        hi = torch.as_tensor(np.asarray(box_max, dtype=np.float32), device=self.device)
+        if lo.shape != (3,) or hi.shape != (3,) or not bool((lo < hi).all()):
+            raise InputError(f"reset_region: need box_min < box_max, each (3,); got {box_min} and {box_max}")
+        centres = self.grid.cell_centres()
+        inside = ((centres >= lo) & (centres <= hi)).all(-1).reshape(self.grid.values.shape)
+        inside &= self.grid.values != UNSEEN
+        self.grid.values[inside] = 0.0
+        self._open_cells |= inside
+        self._open_until = self.step + self.config.reset_open_steps
+        self._hold_reset_cells_open()
+        for i in range(self.n_frames):
+            origins, dirs = self._frame_rays(i)
+            t_near, t_far = ray_aabb(origins, dirs, lo, hi)
+            self._trainable[i] &= ~(t_far > t_near).reshape(self._trainable[i].shape)
+        if self.images:
+            self._trainable_stack = torch.stack(self._trainable)
+        return int(inside.sum())
+
+    def _hold_reset_cells_open(self) -> None:
+        if self.step < self._open_until:
+            self.grid.occupied |= self._open_cells
+        else:
+            self._open_cells.zero_()
+
+    def _frame_rays(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """World origins and unit directions (H·W, 3) of every pixel of frame `index`, at its refined pose."""
+        h, w, _ = self.images[index].shape
+        v, u = torch.meshgrid(torch.arange(h, device=self.device), torch.arange(w, device=self.device), indexing="ij")
+        K = self._Ks[index]
+        d_cam = torch.stack(
+            [(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], torch.ones_like(u.float())], -1
+        )
+        R, t = self._frame_poses(torch.tensor([index], device=self.device))
+        dirs = d_cam.reshape(-1, 3) @ R[0].T
+        return t.expand(dirs.shape[0], 3), dirs / dirs.norm(dim=-1, keepdim=True)
+
+    def _depth_rank_term(self, weights, t_starts, t_ends, ray_idx, n_rays) -> torch.Tensor:
+        """RGBGrasp's depth-rank loss on pairs of this batch's rays that share a frame with a prior."""
+        if not any(d is not None for d in self.relative_depths):
+            return weights.new_zeros(())
+        frames, u, v = (x[:n_rays] for x in self._batch_pixels)
+        prior = self._relative_depths[frames, v, u]
+        mids = 0.5 * (t_starts + t_ends)
+        opacity = accumulate_along_rays(weights, ray_idx, n_rays)[:, 0]
+        depth = accumulate_along_rays(weights, ray_idx, n_rays, mids[:, None])[:, 0] / opacity.clamp(min=1e-6)
+        order = torch.argsort(frames * 2 + torch.isnan(prior).long(), stable=True)  # pairs of neighbours in a frame
+        a, b = order[:-1:2], order[1::2]
+        same = (frames[a] == frames[b]) & torch.isfinite(prior[a]) & torch.isfinite(prior[b]) & (opacity[a] > 0.5)
+        same &= opacity[b] > 0.5
+        if not same.any():
+            return weights.new_zeros(())
+        a, b = a[same], b[same]
+        return depth_rank_loss(depth[a], depth[b], prior[a], prior[b], self.config.depth_rank_margin_m)
 
     # -- rendering ------------------------------------------------------------------------------
     @torch.no_grad()

@@ -22,14 +22,17 @@ def shade(points: np.ndarray, on_sphere: np.ndarray) -> np.ndarray:
     return np.where(on_sphere[:, None], sphere, table).clip(0, 1)
 
 
-def render_view(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Exact RGB (H, W, 3) and z-depth (H, W) of the scene (NaN where a ray misses everything)."""
+def render_view(camera: Camera, with_sphere: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Exact RGB (H, W, 3) and z-depth (H, W) of the scene (NaN where a ray misses everything).
+
+    `with_sphere=False` renders the table after the sphere was taken away.
+    """
     o, d = camera.pixel_rays()
     oc = o - SPHERE_CENTRE
     b = (oc * d).sum(-1)
     disc = b * b - ((oc * oc).sum(-1) - SPHERE_RADIUS**2)
     t_sphere = np.where(disc > 0, -b - np.sqrt(np.maximum(disc, 0)), np.inf)
-    t_sphere = np.where(t_sphere > 0, t_sphere, np.inf)
+    t_sphere = np.where((t_sphere > 0) & with_sphere, t_sphere, np.inf)
     t_table = np.where(d[:, 2] < -1e-9, -o[:, 2] / np.where(d[:, 2] < -1e-9, d[:, 2], -1.0), np.inf)
     edge = o + d * np.where(np.isfinite(t_table), t_table, 0.0)[:, None]
     t_table = np.where((np.abs(edge[:, :2]) < TABLE_HALF_M).all(-1), t_table, np.inf)

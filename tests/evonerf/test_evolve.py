@@ -1,0 +1,154 @@
+"""The evolving NeRF: occupancy-masked reset, frames added mid-training, change detection, depth rank."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
+
+from configs import InputError
+from evonerf.nerf.config import EvolveConfig, NeRFConfig
+from evonerf.nerf.evolve import detect_changes, removal_box
+from evonerf.nerf.losses import depth_rank_loss
+from evonerf.nerf.occupancy import UNSEEN
+from evonerf.nerf.trainer import NeRFTrainer
+from radnet.heightmap import HeightmapSpec, TopDownGrasp
+
+SMALL = dataclasses.replace(
+    NeRFConfig(),
+    grid_resolution=32,
+    grid_warmup_steps=64,
+    rays_per_batch=512,
+    max_samples_per_batch=12288,
+    tv_points=512,
+    render_chunk_rays=2048,
+    tv_weight=0.0,
+    background="black",
+)
+EVOLVE = EvolveConfig()
+SPHERE_FOOTPRINT = SPHERE_CENTRE[:2] + SPHERE_RADIUS * np.array([[-1, -1], [1, 1]])
+
+
+def _box():
+    return removal_box(SPHERE_FOOTPRINT, EVOLVE)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    """A NeRF of the sphere scene (300 steps), the sphere then taken away: the new frames and cameras."""
+    cameras = ring_cameras(24)
+    trainer = NeRFTrainer(SMALL, seed=0)
+    for camera in cameras[::2]:
+        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer.train(300)
+    new_cameras = cameras[1::2]
+    new_images = [render_view(c, with_sphere=False)[0] for c in new_cameras]
+    return trainer, new_images, new_cameras
+
+
+def test_removal_box_holds_the_footprint_and_the_open_jaws():
+    grasp = TopDownGrasp(0.3, 0.0, 0.02, 0.0, 0.1)  # jaws open to x = 0.25 and 0.35
+    box_min, box_max = removal_box(SPHERE_FOOTPRINT, EVOLVE, grasp, table_z_m=0.01)
+    m = EVOLVE.reset_margin_m
+    np.testing.assert_allclose(box_min, [SPHERE_FOOTPRINT[0, 0] - m, SPHERE_FOOTPRINT[0, 1] - m, 0.01 - 0.02])
+    np.testing.assert_allclose(box_max, [0.35 + m, SPHERE_FOOTPRINT[1, 1] + m, 0.01 + EVOLVE.reset_height_m])
+    with pytest.raises(InputError):
+        removal_box(np.zeros((0, 2)), EVOLVE)
+
+
+def test_reset_region_changes_exactly_the_cells_in_the_box():
+    cameras = ring_cameras(4)
+    trainer = NeRFTrainer(SMALL, seed=0)
+    for camera in cameras[:3]:
+        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer.train(20)
+    trainer.grid.values[trainer.grid.values != UNSEEN] += 0.5  # every seen cell occupied, so a reset shows
+    trainer.grid.refresh()
+    before, occupied_before = trainer.grid.values.clone(), trainer.grid.occupied.clone()
+    box_min, box_max = _box()
+    n = trainer.reset_region(box_min, box_max)
+    centres = trainer.grid.cell_centres().numpy()
+    inside = ((centres >= box_min) & (centres <= box_max)).all(-1).reshape(before.shape)
+    inside = torch.as_tensor(inside)
+    seen = before != UNSEEN
+    assert n == int((inside & seen).sum()) > 0
+    assert (trainer.grid.values[inside & seen] == 0).all()
+    assert (trainer.grid.values[inside & ~seen] == UNSEEN).all()
+    torch.testing.assert_close(trainer.grid.values[~inside], before[~inside], rtol=0, atol=0)
+    assert torch.equal(trainer.grid.occupied[~inside], occupied_before[~inside])
+    assert trainer.grid.occupied[inside & seen].all()  # held open for the new frames
+    # The old frames' pixels that look through the box stop training; the rest still train.
+    camera = cameras[0]
+    uv, _ = camera.project(np.array([SPHERE_CENTRE, [0.8, 0.8, 0.0]]))
+    (u0, v0), (u1, v1) = np.floor(uv).astype(int)
+    mask = trainer.trainable_pixels(0)
+    assert not mask[v0, u0] and 0.05 < mask.float().mean() < 0.95
+    if 0 <= u1 < camera.width and 0 <= v1 < camera.height:
+        assert mask[v1, u1]
+    with pytest.raises(InputError, match="box_min < box_max"):
+        trainer.reset_region(box_max, box_min)
+
+
+def test_adding_frames_mid_training_keeps_poses_and_optimiser_state():
+    cameras = ring_cameras(6)
+    trainer = NeRFTrainer(SMALL, seed=0)
+    for camera in cameras[:4]:
+        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer.train(30)
+    poses = [trainer.refined_pose(i) for i in range(4)]
+    assert not np.allclose(poses[0], cameras[0].T_world_cam, atol=1e-7)  # refinement did move it
+    table = trainer.field.encoding.table
+    state = {k: v.clone() if torch.is_tensor(v) else v for k, v in trainer.optimizer.state[table].items()}
+    camera_state = trainer.camera_optimizer.state[trainer.pose_deltas[0]]["exp_avg"].clone()
+    for camera in cameras[4:]:
+        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    for i in range(4):
+        np.testing.assert_array_equal(trainer.refined_pose(i), poses[i])
+    for key in ("exp_avg", "exp_avg_sq"):
+        assert torch.equal(trainer.optimizer.state[table][key], state[key])
+    assert trainer.optimizer.state[table]["step"] == state["step"] == 30
+    assert torch.equal(trainer.camera_optimizer.state[trainer.pose_deltas[0]]["exp_avg"], camera_state)
+    # Least seen first: the new frames, drawn from 0 times, are favoured by 1 / (1 + epochs).
+    weights = trainer.frame_weights()
+    epochs = trainer.rays_drawn / (36 * 48)
+    expected = 1 / (1 + epochs)
+    torch.testing.assert_close(weights, expected / expected.sum())
+    assert weights[4] > 2 * weights[0]
+    trainer.train(1)
+    assert trainer.optimizer.state[table]["step"] == 31
+
+
+def test_after_a_reset_the_removed_objects_footprint_renders_as_table(fitted):
+    trainer, new_images, new_cameras = fitted
+    spec = HeightmapSpec(24, 0.01)
+    x, y = spec.pixel_centres_world()
+    under = np.hypot(x - SPHERE_CENTRE[0], y - SPHERE_CENTRE[1]) < 0.5 * SPHERE_RADIUS
+    assert np.nanmedian(trainer.render_heightmap(spec)[under]) > SPHERE_RADIUS  # the sphere is in the NeRF
+    changes = detect_changes(trainer, new_images, new_cameras, spec, EVOLVE)
+    # The change is found over the sphere and nowhere far from it.
+    far = np.hypot(x - SPHERE_CENTRE[0], y - SPHERE_CENTRE[1]) > 0.2
+    assert changes.changed_xy[under].mean() > 0.8 and not changes.changed_xy[far].any()
+    assert len(changes.boxes) == 1
+    trainer.reset_region(*removal_box(SPHERE_FOOTPRINT, EVOLVE))
+    for image, camera in zip(new_images, new_cameras, strict=True):
+        trainer.add_frame(image, camera.T_world_cam, camera.K)
+    trainer.train(300)
+    heights = trainer.render_heightmap(spec)
+    assert np.nanmedian(np.abs(heights[under])) < 0.02  # the table, not a ghost of the 16 cm sphere
+
+
+def test_depth_rank_loss_penalises_only_the_wrong_order():
+    prior_a = torch.tensor([0.1, 0.9, 0.3])
+    prior_b = torch.tensor([0.2, 0.4, 0.7])  # the prior says a, b, a is the nearer
+    agree_a = torch.tensor([0.50, 0.80, 0.30])
+    agree_b = torch.tensor([0.60, 0.70, 0.45])
+    assert float(depth_rank_loss(agree_a, agree_b, prior_a, prior_b, 0.001)) == 0.0
+    # The second pair the wrong way round by 5 cm: its hinge is 0.85 − 0.80 + 0.001, the mean a third of it.
+    wrong_b = torch.tensor([0.60, 0.85, 0.45])
+    loss = depth_rank_loss(agree_a, wrong_b, prior_a, prior_b, 0.001)
+    assert float(loss) == pytest.approx((0.85 - 0.80 + 0.001) / 3)
+    # Within the margin counts as wrong too; ties in the prior count not at all.
+    close_b = torch.tensor([0.5005, 0.70, 0.45])
+    assert float(depth_rank_loss(agree_a, close_b, prior_a, prior_b, 0.001)) > 0
+    assert float(depth_rank_loss(agree_a, wrong_b, prior_a, prior_a, 0.001)) == 0.0
