@@ -9,6 +9,7 @@ from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
 
 from configs import InputError
 from evonerf.nerf.config import EvolveConfig, NeRFConfig
+from evonerf.nerf.depth_prior import distorted_gt_depth
 from evonerf.nerf.evolve import detect_changes, removal_box
 from evonerf.nerf.losses import depth_rank_loss
 from evonerf.nerf.occupancy import UNSEEN
@@ -119,6 +120,7 @@ def test_adding_frames_mid_training_keeps_poses_and_optimiser_state():
     assert trainer.optimizer.state[table]["step"] == 31
 
 
+@pytest.mark.slow
 def test_after_a_reset_the_removed_objects_footprint_renders_as_table(fitted):
     trainer, new_images, new_cameras = fitted
     spec = HeightmapSpec(24, 0.01)
@@ -152,3 +154,19 @@ def test_depth_rank_loss_penalises_only_the_wrong_order():
     close_b = torch.tensor([0.5005, 0.70, 0.45])
     assert float(depth_rank_loss(agree_a, close_b, prior_a, prior_b, 0.001)) > 0
     assert float(depth_rank_loss(agree_a, wrong_b, prior_a, prior_a, 0.001)) == 0.0
+
+
+def test_a_depth_prior_callable_feeds_the_depth_rank_term():
+    camera = ring_cameras(3)[0]
+    image, depth = render_view(camera)
+    prior = distorted_gt_depth(depth, np.random.default_rng(0), noise=0.0)
+    finite = np.isfinite(depth)
+    assert (np.diff(prior[finite][np.argsort(depth[finite])]) >= 0).all()  # a monotone map keeps the order
+    assert (prior[~finite] == 1.0).all() and prior[finite].max() <= 1.0  # the sky is the farthest
+    trainer = NeRFTrainer(dataclasses.replace(SMALL, depth_rank_weight=1.0), seed=0)
+    trainer.depth_prior = lambda img: prior
+    trainer.add_frame(image, camera.T_world_cam, camera.K)
+    assert torch.equal(trainer.relative_depths[0], torch.from_numpy(prior))
+    trainer.train(2)
+    with pytest.raises(InputError, match="relative depth"):
+        trainer.add_frame(image, camera.T_world_cam, camera.K, relative_depth=prior[:10])
