@@ -14,7 +14,7 @@ from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
 from evonerf.declutter.config import DeclutterConfig
-from evonerf.nerf.config import NeRFConfig
+from evonerf.nerf.config import EvolveConfig, NeRFConfig
 from evonerf.planners.config import PlannerConfig
 from evonerf.rgbd import RGBDConfig
 from evonerf.sim.config import SimConfig
@@ -43,6 +43,7 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     nerf: NeRFConfig = field(default_factory=NeRFConfig)
+    evolve: EvolveConfig = field(default_factory=EvolveConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
