@@ -233,10 +233,6 @@ class _AnalyticTable:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(
-    not hasattr(__import__("evonerf.nerf.trainer").nerf.trainer.NeRFTrainer, "reset_region"),
-    reason="needs NeRFTrainer.reset_region (the evolve branch)",
-)
 def test_a_removed_object_renders_as_empty_table_after_the_reset_and_a_few_frames():
     from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, ring_cameras
 
