@@ -15,7 +15,7 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160�
   tv_points: 4096
   tv_weight: 0.0               # at 15/N (paper) the TV gradients swamp Adam's moments and fog never clears (measured)
   background: learned          # random pushes every ray opaque at once (fog in front of each camera); the sky and far table need a colour
-  sparsity_weight: 0.003       # L1 on σ·δt: without it free space keeps σ ≈ 1 /m and glass-scene object depth is off by 0.2 m (0.05 m with it, measured)
+  sparsity_weight: 0.003       # L1 on σ·δt against fog (3-glass scene, true poses: object depth RMSE 0.05 m; 0.09 m at 0.01, 0.27 m at 0.03)
   render_chunk_rays: 4096
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
