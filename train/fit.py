@@ -83,16 +83,16 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     tc = config.train
     module = RadNetModule(config.radnet, tc, seed=config.seed)
     datamodule = RadNetDataModule(data, tc, module.net.bins, module.net.multiple_px, seed=config.seed)
-    checkpoints = ModelCheckpoint(
-        dirpath=out / "checkpoints", filename="best", monitor="val/top1_quality", mode="max", save_last=True
-    )
+    checkpoints = ModelCheckpoint(dirpath=out / "checkpoints", filename="best", monitor="val/top1_quality", mode="max")
+    # Lightning's save_last writes only when `best` does; this one overwrites last.ckpt every epoch.
+    last = ModelCheckpoint(dirpath=out / "checkpoints", filename="last", save_top_k=1, enable_version_counter=False)
     throughput = Throughput()
     trainer = L.Trainer(
         max_epochs=tc.epochs,
         accelerator="gpu" if str(config.device).startswith("cuda") else "cpu",
         devices=1,
         logger=[CSVLogger(out / "logs", name="csv"), TensorBoardLogger(out / "logs", name="tensorboard")],
-        callbacks=[checkpoints, throughput],
+        callbacks=[checkpoints, last, throughput],
         enable_progress_bar=progress,
         enable_model_summary=False,
         log_every_n_steps=1,

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 from radnet_fixture import write_fixture_dataset
 
 import configs
@@ -35,7 +36,9 @@ def test_training_beats_random_pixels(dataset, tmp_path):
     val = result["val"]
     assert val["top1_location_quality"] > 0.8  # the location net finds graspable pixels
     assert val["top1_quality"] > val["top1_quality_random"] + 0.15
-    assert (tmp_path / "checkpoints" / "best.ckpt").is_file() and (tmp_path / "checkpoints" / "last.ckpt").is_file()
+    assert (tmp_path / "checkpoints" / "best.ckpt").is_file()
+    last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert last["epoch"] == TINY["train"]["epochs"] - 1  # the last epoch's weights, whether or not it was the best
     assert json.loads((tmp_path / "metrics.json").read_text())["val"]["top1_quality"] == val["top1_quality"]
     assert len(list(tmp_path.glob("val_*.png"))) == 2
     assert list((tmp_path / "logs" / "csv").rglob("metrics.csv"))
