@@ -149,10 +149,11 @@ class NeRFTrainer:
         poses = self._poses[frames]
         if not self.config.refine_cameras:
             return poses[:, :3, :3], poses[:, :3, 3]
-        deltas = torch.stack(self.pose_deltas)
-        dR = so3_exp(deltas[:, :3])[frames]
+        # index_select, not tensor[index]: the latter's CPU float32 backward adds with atomics (run-to-run noise).
+        deltas = torch.stack(self.pose_deltas).index_select(0, frames)
+        dR = so3_exp(deltas[:, :3])
         R = poses[:, :3, :3] @ dR
-        t = poses[:, :3, 3] + (poses[:, :3, :3] @ deltas[frames, 3:, None])[..., 0]
+        t = poses[:, :3, 3] + (poses[:, :3, :3] @ deltas[:, 3:, None])[..., 0]
         return R, t
 
     # -- training -------------------------------------------------------------------------------
@@ -210,12 +211,12 @@ class NeRFTrainer:
             t_starts, t_ends, ray_idx = t_starts[keep], t_ends[keep], ray_idx[keep]
             origins, dirs, target = origins[:n_rays], dirs[:n_rays], target[:n_rays]
         mids = 0.5 * (t_starts + t_ends)
-        points = origins[ray_idx] + dirs[ray_idx] * mids[:, None]
+        points = origins.index_select(0, ray_idx) + dirs.index_select(0, ray_idx) * mids[:, None]
         tv_points = sample_tv_points(self.grid, cfg.tv_points, cfg.tv_min_density, cfg.tv_radius_m, self.generator)
         n_tv = 0 if tv_points is None else tv_points.shape[0]
         if n_tv:
             points = torch.cat([points, tv_points])
-        sh = spherical_harmonics(dirs, cfg.sh_degree)[ray_idx]
+        sh = spherical_harmonics(dirs, cfg.sh_degree).index_select(0, ray_idx)
         sigmas, rgbs = self.field(points, sh, n_density_only=n_tv)
         ray_sigmas = sigmas[: sigmas.shape[0] - n_tv]
         trans, alpha = transmittance_and_alpha(t_starts, t_ends, ray_sigmas, ray_idx, n_rays)
