@@ -58,11 +58,11 @@ class DeclutterConfig:
     early_stop_min_frames: int = 8
     """no early stop before this many frames of a capture pass — our choice (the first sweep's start sees only the
     front of the table)"""
-    reset_margin_m: float = 0.02
-    """the occupancy-masked reset covers a changed object's bounding box grown by this on every side, metres —
-    our choice (a little over the 1 cm NeRF heightmap noise on glass)"""
     moved_tolerance_m: float = 0.005
-    """an object whose pose moved more than this (any point of its bounding box) counts as changed, metres — our
-    choice; the simulator's poses stand in for the change detection of a real robot"""
+    """an object whose pose moved more than this (any point of its bounding box) counts as changed and is reset
+    where it was and where it is, metres — our choice. The simulator's poses stand in for a real robot's
+    image-based `evonerf.nerf.evolve.detect_changes`, which needs a pass's new frames before the NeRF trains on
+    them and a full NeRF render of each (several training steps' time per frame on 2 cores); the reset boxes
+    themselves come from `removal_box` with the `evolve` section's margins either way"""
     pictures: bool = True
     """write a picture per grasp: heightmap, Rad-Net heatmap, chosen grasp, outcome"""

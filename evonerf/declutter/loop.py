@@ -22,9 +22,10 @@ from datasets.trajectory import capture_poses, intrinsics, perturb_pose
 from evonerf.camera import Camera
 from evonerf.declutter.methods import build_method
 from evonerf.declutter.table import SimTable
+from evonerf.nerf.evolve import removal_box
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["run_round", "scene_seed", "steps_per_frame", "changed_boxes"]
+__all__ = ["run_round", "scene_seed", "steps_per_frame", "reset_boxes"]
 
 log = logging.getLogger(__name__)
 
@@ -47,16 +48,25 @@ def steps_per_frame(config) -> int:
     return int(math.floor(c.frame_interval_s / c.nerf_step_s + 1e-9))
 
 
-def changed_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], margin_m: float, tol_m: float):
-    """World boxes (lo, hi) to reset: where an object left, and both where a moved object was and is now."""
+def reset_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], config, grasp=None):
+    """World boxes (box_min, box_max) to reset after an attempt, each from `evonerf.nerf.evolve.removal_box`.
+
+    An object that left the table gets the box of its footprint widened by the executed grasp's open jaws; one
+    that moved more than `declutter.moved_tolerance_m` gets a box where it was and one where it is now.
+
+    Args:
+        before, after: `{object_id: (2, 3) world bounds}` of the objects on the table (`SimTable.boxes`).
+        config: the root config (sections evolve and declutter).
+        grasp: the executed `TopDownGrasp`, or None.
+    """
     boxes = []
     for object_id, box in before.items():
         now = after.get(object_id)
-        if now is None or np.abs(now - box).max() > tol_m:
-            boxes.append(box)
-            if now is not None:
-                boxes.append(now)
-    return [(lo - margin_m, hi + margin_m) for lo, hi in boxes]
+        if now is None:
+            boxes.append(removal_box(box[:, :2], config.evolve, grasp))
+        elif np.abs(now - box).max() > config.declutter.moved_tolerance_m:
+            boxes += [removal_box(b[:, :2], config.evolve) for b in (box, now)]
+    return boxes
 
 
 def _grasp_json(grasp) -> dict:
@@ -77,7 +87,7 @@ def run_round(
 
     Args:
         config: the root config (sections declutter, scene, trajectory, render, sim, grasps, nerf, heightmap,
-            predict, planner, rgbd).
+            predict, planner, rgbd, evolve).
         net: the Rad-Net planning (and judging the early stop).
         method_name: one of `evonerf.declutter.METHODS`.
         capture: "early" or "full" ("none" for a method that takes no frames).
@@ -177,7 +187,7 @@ def run_round(
                 grasp = None
                 record.update(object_id=None, object_kind=None, grasp=None, confidence=0.0, success=False)
                 record["reason"] = "no_grasp"
-            perception.scene_changed(changed_boxes(before, table.boxes(), c.reset_margin_m, c.moved_tolerance_m))
+            perception.scene_changed(reset_boxes(before, table.boxes(), config, grasp))
             record["compute_s"] = round(compute_s, 3)
             failures_in_row = 0 if record["success"] else failures_in_row + 1
             if picture_dir is not None:

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import functools
+
 import numpy as np
 
 from evonerf.camera import Camera, look_at
+from evonerf.nerf.config import NeRFConfig
 
 SPHERE_CENTRE = np.array([0.0, 0.0, 0.08])
 SPHERE_RADIUS = 0.08
@@ -55,3 +60,39 @@ def ring_cameras(n: int, width: int = 48, height: int = 36, radius: float = 0.45
         eye = radius * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         cams.append(Camera(K, look_at(eye, SPHERE_CENTRE * 0.5), width, height))
     return cams
+
+
+COARSE = dataclasses.replace(
+    NeRFConfig(),
+    num_levels=6,
+    log2_table_size=12,
+    finest_resolution=128,
+    grid_resolution=32,
+    grid_warmup_steps=64,
+    rays_per_batch=256,
+    max_samples_per_batch=6144,
+    tv_points=512,
+    render_chunk_rays=2048,
+    tv_weight=0.0,
+    background="black",
+)
+"""A NeRF small enough to fit the sphere scene and re-learn it after a reset in a few seconds each."""
+
+
+@functools.cache
+def _fitted_sphere():
+    from evonerf.nerf.trainer import NeRFTrainer
+
+    cameras = ring_cameras(24)
+    trainer = NeRFTrainer(COARSE, seed=0)
+    for camera in cameras[::2]:
+        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer.train(150)
+    return trainer, cameras[1::2]
+
+
+def fitted_sphere_nerf():
+    """A fresh copy of one `COARSE` NeRF of the sphere scene (150 steps on the even ring cameras, fitted once per
+    test session), and the odd ring cameras, which have not been trained on."""
+    trainer, new_cameras = _fitted_sphere()
+    return copy.deepcopy(trainer), new_cameras

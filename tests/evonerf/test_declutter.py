@@ -1,5 +1,6 @@
 """The decluttering loop: records that add up, protocols, determinism, resuming, reset wiring and clear errors."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,12 +12,12 @@ from configs import InputError
 from evonerf.cli import main
 from evonerf.config import Config
 from evonerf.declutter import loop
-from evonerf.declutter.loop import changed_boxes, run_round, steps_per_frame
+from evonerf.declutter.loop import reset_boxes, run_round, steps_per_frame
 from evonerf.declutter.methods import Method, OraclePerception, build_method
 from evonerf.declutter.run import plan_rounds, read_records, run_declutter
 from evonerf.declutter.table import SimTable
 from evonerf.planners import AnalyticPlanner
-from radnet.heightmap import HeightmapSpec
+from radnet.heightmap import HeightmapSpec, TopDownGrasp
 from radnet.model import RadNet, save
 
 TINY = {
@@ -137,16 +138,21 @@ def test_a_killed_run_resumes_and_a_changed_config_is_refused(tmp_path, net):
         run_declutter(_config(methods=("oracle", "rgbd"), captures=("full",), n_objects=2), net, tmp_path)
 
 
-def test_changed_boxes_cover_removed_and_moved_objects():
+def test_reset_boxes_cover_the_removed_object_with_the_jaws_and_both_places_of_a_moved_one():
+    config = _config()
+    m, top, below = config.evolve.reset_margin_m, config.evolve.reset_height_m, config.evolve.reset_below_m
     box = np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]])
     moved = box + [0.05, 0.0, 0.0]
-    before = {1: box, 2: box + 1.0, 3: box - 1.0}
-    after = {2: box + 1.0, 3: moved - 1.0}
-    got = changed_boxes(before, after, margin_m=0.01, tol_m=0.005)
+    before = {1: box, 2: box + 0.3, 3: box - 0.3}
+    after = {2: box + 0.3 + 0.004, 3: moved - 0.3}  # 2 moved less than moved_tolerance_m
+    grasp = TopDownGrasp(0.05, 0.05, 0.05, 0.0, 0.2)  # jaws open to x = -0.05 and 0.15
+    got = reset_boxes(before, after, config, grasp)
     assert len(got) == 3
-    np.testing.assert_allclose(got[0][0], box[0] - 0.01)
-    np.testing.assert_allclose(got[2][1], moved[1] - 1.0 + 0.01)
-    assert changed_boxes(before, before, 0.01, 0.005) == []
+    np.testing.assert_allclose(got[0][0], [-0.05 - m, -m, -below])
+    np.testing.assert_allclose(got[0][1], [0.15 + m, 0.1 + m, top])
+    np.testing.assert_allclose(got[1][0], [-0.3 - m, -0.3 - m, -below])
+    np.testing.assert_allclose(got[2][1], [0.15 - 0.3 + m, 0.1 - 0.3 + m, top])
+    assert reset_boxes(before, before, config, grasp) == []
 
 
 def test_a_pile_settles_on_the_table():
@@ -219,42 +225,30 @@ class _AnalyticTable:
         self.sphere = True
 
     def render(self, camera, seed):
-        from nerf_scenes import TABLE_HALF_M, render_view, shade
+        from nerf_scenes import render_view
 
-        if self.sphere:
-            return render_view(camera)[0]
-        o, d = camera.pixel_rays()
-        down = d[:, 2] < -1e-9
-        t = np.where(down, -o[:, 2] / np.where(down, d[:, 2], -1.0), np.inf)
-        points = o + d * np.where(np.isfinite(t), t, 0.0)[:, None]
-        hit = np.isfinite(t) & (np.abs(points[:, :2]) < TABLE_HALF_M).all(-1)
-        rgb = np.where(hit[:, None], shade(points, np.zeros(len(t), bool)), 0.0)
-        return rgb.reshape(camera.height, camera.width, 3).astype(np.float32)
+        return render_view(camera, with_sphere=self.sphere)[0]
 
 
 @pytest.mark.slow
 def test_a_removed_object_renders_as_empty_table_after_the_reset_and_a_few_frames():
-    from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, ring_cameras
+    from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, fitted_sphere_nerf
 
     from evonerf.declutter.methods import NeRFPerception
 
-    nerf = {"grid_resolution": 32, "grid_warmup_steps": 64, "rays_per_batch": 512, "max_samples_per_batch": 12288}
-    nerf |= {"tv_points": 512, "render_chunk_rays": 2048, "tv_weight": 0.0, "background": "black"}
-    config = configs.from_dict(Config, {"nerf": nerf, "heightmap": {"size_px": 32, "metres_per_px": 0.01}})
-    spec = HeightmapSpec.from_config(config.heightmap)
-    u, v = (int(round(float(c))) for c in spec.world_to_pixel(SPHERE_CENTRE[0], SPHERE_CENTRE[1]))
+    trainer, new_cameras = fitted_sphere_nerf()  # the first pass's NeRF of the sphere, shared with test_evolve
+    config = dataclasses.replace(Config(), nerf=trainer.config)
+    spec = HeightmapSpec(24, 0.01)
+    x, y = spec.pixel_centres_world()
+    under = np.hypot(x - SPHERE_CENTRE[0], y - SPHERE_CENTRE[1]) < 0.5 * SPHERE_RADIUS
     table, perception = _AnalyticTable(), NeRFPerception(config, spec, seed=0, evolving=True)
-    cameras = ring_cameras(24)
+    perception.trainer = trainer
+    assert np.nanmedian(perception.heightmap(table)[under]) > SPHERE_RADIUS  # the sphere's top is 0.16 m up
+    before = {1: np.stack([SPHERE_CENTRE - SPHERE_RADIUS, SPHERE_CENTRE + SPHERE_RADIUS])}
+    table.sphere = False  # grasped and lifted away
+    perception.scene_changed(reset_boxes(before, {}, config))
     perception.begin_pass()
-    for camera in cameras[:16]:
+    for camera in new_cameras:
         perception.observe(table, camera, camera.T_world_cam, 0)
     perception.train(300)
-    assert perception.heightmap(table)[v, u] > 0.12  # the sphere's top is 0.16 m up
-    lo, hi = SPHERE_CENTRE - SPHERE_RADIUS, SPHERE_CENTRE + SPHERE_RADIUS
-    table.sphere = False
-    perception.scene_changed(changed_boxes({1: np.stack([lo, hi])}, {}, 0.02, 0.005))
-    perception.begin_pass()
-    for camera in cameras[16:]:
-        perception.observe(table, camera, camera.T_world_cam, 0)
-    perception.train(100)
-    assert abs(float(np.nan_to_num(perception.heightmap(table)[v, u]))) < 0.02
+    assert np.nanmedian(np.abs(perception.heightmap(table)[under])) < 0.02  # the table, not the sphere's ghost

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
+from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, fitted_sphere_nerf, render_view, ring_cameras
 
 from configs import InputError
 from evonerf.nerf.config import EvolveConfig, NeRFConfig
@@ -37,13 +37,8 @@ def _box():
 
 @pytest.fixture(scope="module")
 def fitted():
-    """A NeRF of the sphere scene (300 steps), the sphere then taken away: the new frames and cameras."""
-    cameras = ring_cameras(24)
-    trainer = NeRFTrainer(SMALL, seed=0)
-    for camera in cameras[::2]:
-        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
-    trainer.train(300)
-    new_cameras = cameras[1::2]
+    """A NeRF of the sphere scene, the sphere then taken away: the new frames and cameras."""
+    trainer, new_cameras = fitted_sphere_nerf()
     new_images = [render_view(c, with_sphere=False)[0] for c in new_cameras]
     return trainer, new_images, new_cameras
 
