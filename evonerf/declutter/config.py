@@ -62,7 +62,7 @@ class DeclutterConfig:
     """an object whose pose moved more than this (any point of its bounding box) counts as changed and is reset
     where it was and where it is, metres — our choice. The simulator's poses stand in for a real robot's
     image-based `evonerf.nerf.evolve.detect_changes`, which needs a pass's new frames before the NeRF trains on
-    them and a full NeRF render of each (several training steps' time per frame on 2 cores); the reset boxes
-    themselves come from `removal_box` with the `evolve` section's margins either way"""
+    them (the loop trains on each frame as it arrives) and a full NeRF render of each; the reset boxes come from
+    `removal_box` with the `evolve` section's margins either way"""
     pictures: bool = True
     """write a picture per grasp: heightmap, Rad-Net heatmap, chosen grasp, outcome"""
