@@ -18,7 +18,16 @@ import trimesh
 from configs import InputError, atomic_write
 from datasets.objects import GLASS_KINDS, GLASSWARE_KINDS, make_glassware
 
-__all__ = ["SceneConfig", "SceneObject", "Scene", "stable_poses", "compose_scene", "fcl_object", "in_collision"]
+__all__ = [
+    "SceneConfig",
+    "SceneObject",
+    "Scene",
+    "stable_poses",
+    "compose_scene",
+    "draw_object",
+    "fcl_object",
+    "in_collision",
+]
 
 
 @dataclass
@@ -143,6 +152,17 @@ def _yaw(angle: float, x: float, y: float) -> np.ndarray:
     return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
 
 
+def draw_object(
+    config: SceneConfig, rng: np.random.Generator, meshes: dict[str, trimesh.Trimesh] | None = None
+) -> tuple[str, trimesh.Trimesh]:
+    """A random object: a procedural one of `config.kinds`, or a copy of one of the user's `meshes` by name."""
+    if meshes is None:
+        kind = str(rng.choice(list(config.kinds)))
+        return kind, make_glassware(kind, rng)
+    kind = str(rng.choice(sorted(meshes)))
+    return kind, meshes[kind].copy()
+
+
 def compose_scene(
     config: SceneConfig,
     rng: np.random.Generator,
@@ -169,12 +189,7 @@ def compose_scene(
     objects: list[SceneObject] = []
     placed: list[fcl.CollisionObject] = []
     for object_id in range(1, n_objects + 1):
-        if meshes is None:
-            kind = str(rng.choice(list(config.kinds)))
-            mesh = make_glassware(kind, rng)
-        else:
-            kind = str(rng.choice(sorted(meshes)))
-            mesh = meshes[kind].copy()
+        kind, mesh = draw_object(config, rng, meshes)
         poses, probs = stable_poses(mesh, config.n_stable_poses)
         pose_index = int(rng.choice(len(probs), p=probs))
         T_table_rest = poses[pose_index]

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from configs import InputError
 from datasets.render import RenderConfig, SceneRenderer, sample_look
-from datasets.scene import Scene, SceneConfig, SceneObject, compose_scene
+from datasets.scene import Scene, SceneConfig, SceneObject, compose_scene, draw_object
 from evonerf.camera import Camera
 from evonerf.declutter.config import DeclutterConfig
 
@@ -33,18 +33,11 @@ def compose_pile(
     meshes: dict[str, trimesh.Trimesh] | None = None,
 ) -> Scene:
     """Objects at random orientations above a small area, stacked with gaps; physics makes the pile."""
-    from datasets.objects import make_glassware
-
     if n_objects < 1:
         raise InputError(f"a scene needs at least one object, got {n_objects}")
     objects, floor = [], 0.0
     for object_id in range(1, n_objects + 1):
-        if meshes is None:
-            kind = str(rng.choice(list(config.kinds)))
-            mesh = make_glassware(kind, rng)
-        else:
-            kind = str(rng.choice(sorted(meshes)))
-            mesh = meshes[kind].copy()
+        kind, mesh = draw_object(config, rng, meshes)
         T = np.eye(4)
         T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
         lo, hi = world_box(mesh, T)

@@ -62,6 +62,19 @@ def ring_cameras(n: int, width: int = 48, height: int = 36, radius: float = 0.45
     return cams
 
 
+SMALL = dataclasses.replace(
+    NeRFConfig(),
+    grid_resolution=32,
+    grid_warmup_steps=64,
+    rays_per_batch=512,
+    max_samples_per_batch=12288,
+    tv_points=512,
+    render_chunk_rays=2048,
+    tv_weight=0.0,  # as the cpu preset: the paper's TV weight keeps the whole box foggy in a few hundred steps
+    background="black",
+)
+"""The paper's NeRF with a tiny batch and grid: the tests' default trainer."""
+
 COARSE = dataclasses.replace(
     NeRFConfig(),
     num_levels=6,

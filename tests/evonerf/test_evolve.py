@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, fitted_sphere_nerf, render_view, ring_cameras
+from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, fitted_sphere_nerf, render_view, ring_cameras
 
 from configs import InputError
-from evonerf.nerf.config import EvolveConfig, NeRFConfig
+from evonerf.nerf.config import EvolveConfig
 from evonerf.nerf.depth_prior import distorted_gt_depth
 from evonerf.nerf.evolve import detect_changes, removal_box
 from evonerf.nerf.losses import depth_rank_loss
@@ -16,17 +16,6 @@ from evonerf.nerf.occupancy import UNSEEN
 from evonerf.nerf.trainer import NeRFTrainer
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
-SMALL = dataclasses.replace(
-    NeRFConfig(),
-    grid_resolution=32,
-    grid_warmup_steps=64,
-    rays_per_batch=512,
-    max_samples_per_batch=12288,
-    tv_points=512,
-    render_chunk_rays=2048,
-    tv_weight=0.0,
-    background="black",
-)
 EVOLVE = EvolveConfig()
 SPHERE_FOOTPRINT = SPHERE_CENTRE[:2] + SPHERE_RADIUS * np.array([[-1, -1], [1, 1]])
 

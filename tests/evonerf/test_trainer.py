@@ -5,23 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from nerf_scenes import SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
+from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
 
-from evonerf.nerf.config import NeRFConfig
 from evonerf.nerf.trainer import NeRFTrainer, so3_exp
 from radnet.heightmap import HeightmapSpec
-
-SMALL = dataclasses.replace(
-    NeRFConfig(),
-    grid_resolution=32,
-    grid_warmup_steps=64,
-    rays_per_batch=512,
-    max_samples_per_batch=12288,
-    tv_points=512,
-    render_chunk_rays=2048,
-    tv_weight=0.0,  # as the cpu preset: the paper's TV weight keeps the whole box foggy in a few hundred steps
-    background="black",
-)
 
 
 @pytest.fixture(scope="module")
