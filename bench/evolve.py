@@ -10,16 +10,21 @@ until their top-down heightmap has recovered:
 - noreset: the new frames only;
 - scratch: a fresh NeRF on the new frames.
 
+Every variant trains the whole horizon (`--max-steps`; scratch twice that), and its steps to recover
+are those after which it stays recovered to the end, so a ghost that fades and returns is caught.
 Recovered means: the mean absolute heightmap error (NaN read as the table) against the new scene's
-ground truth is at most the threshold both over the changed region (the removed object's footprint)
-and over the rest. The threshold is max(`--threshold-m`, 1.25 × the converged NeRF's own error on the
-old scene), so "recovered" means "as good as before the grasp". Images train at the true (noisy)
-poses the views were rendered from, so pose refinement does not confound the comparison.
+ground truth is at most the threshold over each of three regions: the changed region (the removed
+object's footprint), the objects that stay, and the rest of the table. The threshold is
+max(`--threshold-m`, 1.25 × the converged NeRF's worst region error on the old scene), so
+"recovered" means "as good as before the grasp". Images train at the true (noisy) poses the views
+were rendered from, so pose refinement does not confound the comparison.
 
-`--compare` also fits the old scene from scratch with the depth-rank loss (prior: `sim_distorted_gt`,
-see evonerf/nerf/depth_prior.py) and reports object depth RMSE and steps/s beside the default.
+The `compare` part fits the old scene from scratch (every 8th view held out) with the default
+NeRF, with the depth-rank loss (prior: `sim_distorted_gt`, see evonerf/nerf/depth_prior.py) and
+with the proposal sampler (at the preset's sparsity weight and at 0.03), and reports object depth
+RMSE on the held-out views and steps/s.
 
-    python -m bench.evolve --out runs/bench_evolve [--converge-steps 1000] [--max-steps 1000] [--compare]
+    python -m bench.evolve --out runs/bench_evolve [--parts recovery,compare] [--converge-steps 1000]
 """
 
 from __future__ import annotations
@@ -46,21 +51,37 @@ def _clone(trainer):
     return twin
 
 
-def _errors(heights: np.ndarray, gt: np.ndarray, changed: np.ndarray) -> tuple[float, float]:
+REGIONS = ("changed", "staying", "table")
+"""Where recovery is scored: the removed object's footprint, the objects that stay, the rest of the table."""
+
+
+def _regions(gt_old: np.ndarray, gt_new: np.ndarray) -> list[np.ndarray]:
+    changed = np.abs(gt_old - gt_new) > 1e-4
+    staying = (gt_new > 1e-3) & ~changed
+    return [changed, staying, ~changed & ~staying]
+
+
+def _errors(heights: np.ndarray, gt: np.ndarray, regions: list[np.ndarray]) -> tuple[float, ...]:
+    """Mean |height error| (NaN read as the table) over each region of `REGIONS`."""
     err = np.abs(np.nan_to_num(heights, nan=0.0) - gt)
-    return float(err[changed].mean()), float(err[~changed].mean())
+    return tuple(float(err[region].mean()) for region in regions)
 
 
-def _recover(trainer, spec, gt, changed, threshold, max_steps, every, progress):
-    """Train in bursts of `every` until both errors are under `threshold`; the steps taken (None: never)."""
-    curve = [(0, *_errors(trainer.render_heightmap(spec), gt, changed))]
-    steps = None
+def _recover(trainer, spec, gt, regions, threshold, max_steps, every, progress):
+    """Train `max_steps` in bursts of `every`, scoring the heightmap after each burst.
+
+    Returns the steps after which every region's error stayed under `threshold` to the end (None: it
+    never settled there; a ghost that fades and comes back counts from its last return), and the curve.
+    """
+    curve = [(0, *_errors(trainer.render_heightmap(spec), gt, regions))]
     while curve[-1][0] < max_steps:
         trainer.train(every, progress=progress)
-        curve.append((curve[-1][0] + every, *_errors(trainer.render_heightmap(spec), gt, changed)))
-        if max(curve[-1][1:]) <= threshold:
-            steps = curve[-1][0]
+        curve.append((curve[-1][0] + every, *_errors(trainer.render_heightmap(spec), gt, regions)))
+    steps = None
+    for step, *errors in reversed(curve):
+        if max(errors) > threshold:
             break
+        steps = step
     return steps, curve
 
 
@@ -73,7 +94,7 @@ def _object_depth_rmse(trainer, views) -> float:
     return float(np.sqrt(np.nanmean(e**2)))
 
 
-def _pictures(out: Path, spec, panels: list[tuple[str, np.ndarray]], curves: dict) -> None:
+def _pictures(out: Path, panels: list[tuple[str, np.ndarray]], curves: dict, threshold: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -92,49 +113,30 @@ def _pictures(out: Path, spec, panels: list[tuple[str, np.ndarray]], curves: dic
     fig.colorbar(shown, ax=axes.ravel().tolist(), shrink=0.6, label="height / error, m")
     fig.savefig(out / "evolve_heightmaps.png", dpi=100)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, curve in curves.items():
-        c = np.asarray(curve)
-        ax.plot(c[:, 0], c[:, 1], label=f"{name}: changed region")
-        ax.plot(c[:, 0], c[:, 2], "--", label=f"{name}: rest", color=ax.lines[-1].get_color())
-    ax.set_xlabel("training steps after the grasp")
-    ax.set_ylabel("heightmap mean |error|, m")
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(1, len(REGIONS), figsize=(4 * len(REGIONS), 3.6), sharey=True)
+    for k, (ax, region) in enumerate(zip(axes, REGIONS, strict=True)):
+        for name, curve in curves.items():
+            c = np.asarray(curve)
+            ax.plot(c[:, 0], c[:, 1 + k], label=name)
+        ax.axhline(threshold, color="grey", ls=":", label="threshold")
+        ax.set_title(region, fontsize=10)
+        ax.set_xlabel("training steps after the grasp")
+    axes[0].set_ylabel("heightmap mean |error|, m")
+    axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "evolve_recovery.png", dpi=100)
     plt.close(fig)
 
 
-def main() -> None:
+def _setup(args):
+    """The cpu config (with the CLI's changes), the scene before and after the grasp, and their captures."""
     import configs
-    from datasets.heightmap import gt_heightmap
     from datasets.render import SceneRenderer, sample_look
     from datasets.scene import Scene, compose_scene
     from datasets.trajectory import capture_poses, intrinsics, perturb_pose
     from evonerf.camera import Camera
     from evonerf.config import Config
-    from evonerf.nerf.depth_prior import SIM_PRIOR_NAME, distorted_gt_depth
-    from evonerf.nerf.evolve import detect_changes, removal_box
-    from evonerf.nerf.trainer import NeRFTrainer
-    from radnet.heightmap import HeightmapSpec
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True, help="folder for the pictures and result.json")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--views", type=int, default=24, help="views of the first capture")
-    parser.add_argument("--new-views", type=int, default=12, help="views captured after the grasp")
-    parser.add_argument("--converge-steps", type=int, default=1000)
-    parser.add_argument("--max-steps", type=int, default=1000, help="most steps after the grasp (scratch: twice)")
-    parser.add_argument("--check-every", type=int, default=50)
-    parser.add_argument("--threshold-m", type=float, default=0.01)
-    parser.add_argument("--transmittance", type=float, help="read depth here instead of nerf.depth_transmittance")
-    parser.add_argument("--heightmap-px", type=int, help="coarser heightmap (same area) for faster checks")
-    parser.add_argument("--compare", action="store_true", help="also fit with the depth-rank loss")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--progress", action="store_true")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    args.out.mkdir(parents=True, exist_ok=True)
     config = configs.resolve(Config, "cpu")
     if args.transmittance is not None:
         config.nerf = dataclasses.replace(config.nerf, depth_transmittance=args.transmittance)
@@ -146,7 +148,6 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     scene = compose_scene(dataclasses.replace(config.scene, kinds=("tape_dispenser",)), rng, n_objects=3)
     look = sample_look(scene, config.render, rng)
-    spec = HeightmapSpec.from_config(config.heightmap)
     K = intrinsics(config.trajectory)
     w, h = config.trajectory.width_px, config.trajectory.height_px
 
@@ -156,15 +157,20 @@ def main() -> None:
         cams = [Camera(K, perturb_pose(T, config.trajectory, rng), w, h) for T in poses]
         return [renderer.render(c, args.seed * 1000 + offset + i) for i, c in enumerate(cams)]
 
-    start = time.perf_counter()
-    old_views = capture(scene, args.views, 0)
-    removed = scene.objects[0]
     new_scene = Scene(scene.objects[1:], scene.seed)
-    new_views = capture(new_scene, args.new_views, 500)
-    render_s = time.perf_counter() - start
-    gt_old, gt_new = gt_heightmap(scene, spec), gt_heightmap(new_scene, spec)
-    changed = np.abs(gt_old - gt_new) > 1e-4
+    return config, scene, new_scene, capture(scene, args.views, 0), capture(new_scene, args.new_views, 500)
 
+
+def _recovery(args, config, scene, new_scene, old_views, new_views) -> dict:
+    """Steps to recover after the grasp with the reset, without it and from scratch; writes the pictures."""
+    from datasets.heightmap import gt_heightmap
+    from evonerf.nerf.evolve import detect_changes, removal_box
+    from evonerf.nerf.trainer import NeRFTrainer
+    from radnet.heightmap import HeightmapSpec
+
+    spec = HeightmapSpec.from_config(config.heightmap)
+    gt_old, gt_new = gt_heightmap(scene, spec), gt_heightmap(new_scene, spec)
+    regions = _regions(gt_old, gt_new)
     trainer = NeRFTrainer(config.nerf, seed=args.seed)
     for view in old_views:
         trainer.add_frame(view.rgb, view.camera.T_world_cam, view.camera.K)
@@ -172,72 +178,112 @@ def main() -> None:
     trainer.train(args.converge_steps, progress=args.progress)
     steps_per_s = args.converge_steps / (time.perf_counter() - t0)
     before = trainer.render_heightmap(spec)
-    converged_error = float(np.abs(np.nan_to_num(before, nan=0.0) - gt_old).mean())
-    threshold = max(args.threshold_m, 1.25 * converged_error)
-
+    converged_errors = _errors(before, gt_old, regions)
+    threshold = max(args.threshold_m, 1.25 * max(converged_errors))
     result: dict = {
-        "scene": "rendered (Mitsuba), 3 tape_dispenser objects, object 1 removed",
-        "preset": "cpu",
         "depth_transmittance": config.nerf.depth_transmittance,
         "heightmap_px": config.heightmap.size_px,
-        "views_before": args.views,
-        "views_after": args.new_views,
         "converge_steps": args.converge_steps,
-        "converged_heightmap_mae_m": converged_error,
+        "converged_heightmap_mae_m": dict(zip(REGIONS, converged_errors, strict=True)),
         "recovery_threshold_m": threshold,
-        "recovery_rule": "mean |heightmap error| (NaN = table) ≤ threshold on the changed region and on the rest",
+        "recovery_rule": "from this step to the end of the horizon, mean |heightmap error| (NaN = table) ≤ "
+        "threshold on each of: the removed object's footprint, the objects that stay, the rest of the table; "
+        "threshold = max(--threshold-m, 1.25 × the converged NeRF's worst region error before the grasp)",
         "steps_per_s": steps_per_s,
-        "render_s": render_s,
     }
     images = [v.rgb for v in new_views]
     cameras = [v.camera for v in new_views]
     finals, curves = {}, {}
     for name in ("reset", "noreset", "scratch"):
-        if name == "scratch":
-            run = NeRFTrainer(config.nerf, seed=args.seed + 1)
-        else:
-            run = _clone(trainer)
+        run = NeRFTrainer(config.nerf, seed=args.seed + 1) if name == "scratch" else _clone(trainer)
         if name == "reset":
-            boxes = [removal_box(removed.world_mesh().vertices[:, :2], config.evolve)]
+            boxes = [removal_box(scene.objects[0].world_mesh().vertices[:, :2], config.evolve)]
             changes = detect_changes(run, images, cameras, spec, config.evolve)
             boxes += changes.boxes
             for box in boxes:
                 run.reset_region(*box)
             result["reset_boxes"] = len(boxes)
             result["detected_change_boxes"] = len(changes.boxes)
-            result["detected_changed_fraction_of_true_change"] = float(changes.changed_xy[changed].mean())
-            result["detected_changed_cells_outside_true_change"] = int((changes.changed_xy & ~changed).sum())
+            result["detected_changed_fraction_of_true_change"] = float(changes.changed_xy[regions[0]].mean())
+            result["detected_changed_cells_outside_true_change"] = int((changes.changed_xy & ~regions[0]).sum())
         for view in new_views:
             run.add_frame(view.rgb, view.camera.T_world_cam, view.camera.K)
         limit = 2 * args.max_steps if name == "scratch" else args.max_steps
-        steps, curve = _recover(run, spec, gt_new, changed, threshold, limit, args.check_every, args.progress)
+        steps, curve = _recover(run, spec, gt_new, regions, threshold, limit, args.check_every, args.progress)
         result[f"steps_to_recover_{name}"] = steps
-        result[f"final_error_changed_m_{name}"], result[f"final_error_rest_m_{name}"] = curve[-1][1:]
+        result[f"final_error_m_{name}"] = dict(zip(REGIONS, curve[-1][1:], strict=True))
         finals[name] = run.render_heightmap(spec)
         curves[name] = curve
     result["curves"] = {k: [list(map(float, c)) for c in v] for k, v in curves.items()}
-
     panels = [("ground truth before", gt_old), ("NeRF before (converged)", before), ("ground truth after", gt_new)]
     for name in ("reset", "noreset", "scratch"):
         panels.append((f"NeRF after, {name}", finals[name]))
         panels.append((f"|{name} − truth after|", np.abs(np.nan_to_num(finals[name], nan=0.0) - gt_new)))
-    _pictures(args.out, spec, panels, curves)
+    _pictures(args.out, panels, curves, threshold)
+    return result
 
-    if args.compare:
-        held = old_views[::8]
-        variants = {"default": config.nerf, "depth_rank": dataclasses.replace(config.nerf, depth_rank_weight=1.0)}
-        result["depth_prior"] = SIM_PRIOR_NAME
-        prior_rng = np.random.default_rng(args.seed + 7)
-        for name, nerf_config in variants.items():
-            fit = NeRFTrainer(nerf_config, seed=args.seed)
-            for i, view in enumerate(old_views):
-                if i % 8:
-                    prior = distorted_gt_depth(view.depth, prior_rng) if name == "depth_rank" else None
-                    fit.add_frame(view.rgb, view.camera.T_world_cam, view.camera.K, relative_depth=prior)
-            t0 = time.perf_counter()
-            fit.train(args.converge_steps, progress=args.progress)
-            result[f"compare_{name}_steps_per_s"] = args.converge_steps / (time.perf_counter() - t0)
-            result[f"compare_{name}_object_depth_rmse_m"] = _object_depth_rmse(fit, held)
+
+def _compare(args, config, old_views) -> dict:
+    """Object depth RMSE on held-out views and steps/s: the default, the depth-rank loss, the proposal sampler."""
+    from evonerf.nerf.depth_prior import SIM_PRIOR_NAME, distorted_gt_depth
+    from evonerf.nerf.trainer import NeRFTrainer
+
+    variants = {
+        "default": config.nerf,
+        "depth_rank": dataclasses.replace(config.nerf, depth_rank_weight=1.0),
+        "proposal": dataclasses.replace(config.nerf, sampler="proposal"),
+        # without the grid's skipping of thin cells, fog stays at the preset's sparsity (tiny sphere scene, measured)
+        "proposal_sparsity_0.03": dataclasses.replace(config.nerf, sampler="proposal", sparsity_weight=0.03),
+    }
+    result: dict = {"compare_steps": args.converge_steps, "depth_prior": SIM_PRIOR_NAME}
+    prior_rng = np.random.default_rng(args.seed + 7)
+    for name, nerf_config in variants.items():
+        fit = NeRFTrainer(nerf_config, seed=args.seed)
+        for i, view in enumerate(old_views):
+            if i % 8:
+                prior = distorted_gt_depth(view.depth, prior_rng) if name == "depth_rank" else None
+                fit.add_frame(view.rgb, view.camera.T_world_cam, view.camera.K, relative_depth=prior)
+        t0 = time.perf_counter()
+        fit.train(args.converge_steps, progress=args.progress)
+        result[f"compare_{name}_steps_per_s"] = args.converge_steps / (time.perf_counter() - t0)
+        result[f"compare_{name}_object_depth_rmse_m"] = _object_depth_rmse(fit, old_views[::8])
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True, help="folder for the pictures and result.json")
+    parser.add_argument("--parts", default="recovery", help="comma-separated: recovery, compare")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--views", type=int, default=24, help="views of the first capture")
+    parser.add_argument("--new-views", type=int, default=12, help="views captured after the grasp")
+    parser.add_argument("--converge-steps", type=int, default=1000, help="steps before the grasp, and of each fit")
+    parser.add_argument("--max-steps", type=int, default=1000, help="most steps after the grasp (scratch: twice)")
+    parser.add_argument("--check-every", type=int, default=50)
+    parser.add_argument("--threshold-m", type=float, default=0.01)
+    parser.add_argument("--transmittance", type=float, help="read depth here instead of nerf.depth_transmittance")
+    parser.add_argument("--heightmap-px", type=int, help="coarser heightmap (same area) for faster checks")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--progress", action="store_true")
+    args = parser.parse_args()
+    parts = set(args.parts.split(","))
+    if not parts <= {"recovery", "compare"}:
+        parser.error(f"--parts takes recovery and/or compare, got {args.parts}")
+    torch.set_num_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    config, scene, new_scene, old_views, new_views = _setup(args)
+    result: dict = {
+        "scene": "rendered (Mitsuba), 3 tape_dispenser objects, object 1 removed",
+        "preset": "cpu",
+        "views_before": args.views,
+        "views_after": args.new_views,
+        "render_s": time.perf_counter() - start,
+    }
+    if "recovery" in parts:
+        result |= _recovery(args, config, scene, new_scene, old_views, new_views)
+    if "compare" in parts:
+        result |= _compare(args, config, old_views)
     (args.out / "result.json").write_text(json.dumps(result, indent=1))
     print(json.dumps({k: v for k, v in result.items() if k != "curves"}))
 

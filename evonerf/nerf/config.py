@@ -115,6 +115,30 @@ class NeRFConfig:
     """weight of RGBGrasp's depth-rank loss against a relative-depth prior — 0 (off); RGBGrasp names no value"""
     depth_rank_margin_m: float = 0.001
     """margin of the depth-rank hinge, metres — 1 mm, our choice (RGBGrasp's value was lost in the text)"""
+    sampler: Literal["occupancy", "proposal"] = "occupancy"
+    """where rays sample: the occupancy grid (Instant-NGP, Evo-NeRF) or two proposal networks (nerfacto, RGBGrasp's
+    option); with proposals the grid still tracks seen cells and stored density, for the TV points and the reset"""
+    proposal_samples: tuple[int, int] = (256, 96)
+    """samples per ray of the first and second proposal network — 256 and 96, nerfacto"""
+    proposal_field_samples: int = 48
+    """samples per ray the radiance field evaluates after the proposals — 48, nerfacto"""
+    proposal_levels: int = 5
+    """hash-grid levels of each proposal network — 5, nerfacto"""
+    proposal_finest_resolution: tuple[int, int] = (128, 256)
+    """finest hash-grid resolution of the first and second proposal network — 128 and 256, nerfacto"""
+    proposal_hidden: int = 16
+    """hidden neurons of each proposal network's density MLP — 16, nerfacto"""
+    proposal_log2_table_size: int = 17
+    """log2 of hash-table entries per level of each proposal network — 2^17, nerfacto"""
+    interlevel_weight: float = 1.0
+    """weight of mip-NeRF 360's interlevel loss, which trains the proposals to bound the field's weights
+    — 1, nerfacto"""
+    proposal_anneal_steps: int = 1000
+    """steps over which the proposal weights' exponent grows from 0 (uniform sampling) to 1 — 1000, nerfacto"""
+    proposal_anneal_slope: float = 10.0
+    """slope of that schedule, a(f) = s·f / ((s − 1)·f + 1) of the step fraction f — 10, nerfacto"""
+    proposal_histogram_padding: float = 0.01
+    """added to each proposal weight before resampling, so no interval is never sampled — 0.01, nerfacto"""
 
 
 @dataclass

@@ -14,7 +14,7 @@ from torch import nn
 from evonerf.nerf.config import NeRFConfig
 from evonerf.nerf.encoding import HashEncoding
 
-__all__ = ["NeRFField", "spherical_harmonics", "trunc_exp", "SceneBox"]
+__all__ = ["NeRFField", "spherical_harmonics", "trunc_exp", "SceneBox", "init_linear_"]
 
 
 class _TruncExp(torch.autograd.Function):
@@ -64,6 +64,17 @@ def spherical_harmonics(dirs: torch.Tensor, degree: int = 4) -> torch.Tensor:
     return torch.stack(out, -1)
 
 
+@torch.no_grad()
+def init_linear_(module: nn.Module, generator: torch.Generator) -> None:
+    """PyTorch's default init (uniform ±1/sqrt(fan_in)) of every Linear in `module`, drawn from `generator`
+    (nn.Linear's own init draws from torch's global RNG, so the same seed would not give the same network)."""
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear):
+            bound = 1.0 / math.sqrt(layer.in_features)
+            for p in (layer.weight, layer.bias):
+                p.copy_(torch.rand(p.shape, generator=generator) * 2 * bound - bound)
+
+
 class SceneBox:
     """The cubic scene box: world metres ↔ the encoding's [0, 1]^3."""
 
@@ -110,17 +121,8 @@ class NeRFField(nn.Module):
         self.color_mlp = nn.Sequential(*layers)
         # What rays see once they leave the box (sky, the far table): a colour of the view direction alone.
         self.background_head = nn.Linear(BACKGROUND_SH_DEGREE**2, 3)
-        if generator is not None:  # nn.Linear's own init draws from torch's global RNG
-            self._init_linear(generator)
-
-    @torch.no_grad()
-    def _init_linear(self, generator: torch.Generator) -> None:
-        """PyTorch's default Linear init (uniform ±1/sqrt(fan_in)), drawn from `generator`."""
-        for layer in self.modules():
-            if isinstance(layer, nn.Linear):
-                bound = 1.0 / math.sqrt(layer.in_features)
-                for p in (layer.weight, layer.bias):
-                    p.copy_(torch.rand(p.shape, generator=generator) * 2 * bound - bound)
+        if generator is not None:
+            init_linear_(self, generator)
 
     def _density_and_geo(self, x_world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.density_mlp(self.encoding(self.box.normalise(x_world)))

@@ -25,6 +25,7 @@ from evonerf.nerf.field import NeRFField, spherical_harmonics
 from evonerf.nerf.losses import depth_rank_loss, huber, sample_tv_points, tv_loss
 from evonerf.nerf.occupancy import UNSEEN, OccupancyGrid
 from evonerf.nerf.optim import FusedAdam
+from evonerf.nerf.proposal import ProposalSampler, interlevel_loss
 from evonerf.nerf.render import (
     accumulate_along_rays,
     depth_at_transmittance,
@@ -79,8 +80,10 @@ class NeRFTrainer:
         self.boundaries = step_boundaries(
             config.near_m, 2.0 * math.sqrt(3.0) * config.aabb_size_m, config.cone_angle, self.dt_min, config.max_step_m
         )
+        self.proposal = None if config.sampler == "occupancy" else ProposalSampler(config, init).to(self.device)
+        params = list(self.field.parameters()) + ([] if self.proposal is None else list(self.proposal.parameters()))
         betas = (config.adam_beta1, config.adam_beta2)
-        self.optimizer = FusedAdam(self.field.parameters(), lr=config.lr, betas=betas, eps=config.adam_eps)
+        self.optimizer = FusedAdam(params, lr=config.lr, betas=betas, eps=config.adam_eps)
         self.pose_deltas: list[nn.Parameter] = []
         self.camera_optimizer = torch.optim.Adam([torch.zeros(0)], lr=config.camera_lr, betas=betas, eps=1e-8)
         self.camera_optimizer.param_groups.clear()
@@ -199,17 +202,49 @@ class NeRFTrainer:
         dirs = dirs / dirs.norm(dim=-1, keepdim=True)
         return origins, dirs, self._images[frames, v, u]
 
-    def _train_step(self) -> dict:
+    def _ray_bounds(
+        self, origins: torch.Tensor, dirs: torch.Tensor, boundaries: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each ray's stretch (near, far), each (R,), inside the scene box and the step schedule's range."""
+        t_near, t_far = ray_aabb(origins, dirs, self.box_lo, self.box_lo + self.config.aabb_size_m)
+        near = t_near.clamp(min=float(boundaries[0]))
+        far = t_far.clamp(max=float(boundaries[-1]))
+        return near, torch.maximum(near, far)
+
+    def _proposal_samples(
+        self, origins: torch.Tensor, dirs: torch.Tensor, boundaries: torch.Tensor, training: bool
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list]:
+        """Packed samples (t_starts, t_ends, ray_indices) from the proposal sampler, and its levels for the loss."""
+        anneal = self.proposal.anneal(self.step) if training else 1.0
+        generator = self.generator if training else None
+        origins, dirs = origins.detach(), dirs.detach()  # the interlevel loss must not move the cameras
+        near, far = self._ray_bounds(origins, dirs, boundaries)
+        edges, levels = self.proposal.sample(origins, dirs, near, far, anneal, generator)
+        n = edges.shape[1] - 1
+        ray_idx = torch.arange(origins.shape[0], device=self.device).repeat_interleave(n)
+        return edges[:, :-1].reshape(-1), edges[:, 1:].reshape(-1), ray_idx, levels
+
+    def _training_samples(self):
+        """A batch of rays and their packed samples, within `max_samples_per_batch` (rays beyond it are dropped)."""
         cfg = self.config
         origins, dirs, target = self._sample_rays(cfg.rays_per_batch)
+        if self.proposal is not None:
+            n_rays = min(origins.shape[0], max(1, cfg.max_samples_per_batch // cfg.proposal_field_samples))
+            origins, dirs, target = origins[:n_rays], dirs[:n_rays], target[:n_rays]
+            return origins, dirs, target, *self._proposal_samples(origins, dirs, self.boundaries, training=True)
         with torch.no_grad():
             t_starts, t_ends, ray_idx = self.grid.sample(origins, dirs, self.boundaries)
-        n_rays = origins.shape[0]
         if t_starts.numel() > cfg.max_samples_per_batch:  # drop the rays that do not fit whole
             n_rays = int(ray_idx[cfg.max_samples_per_batch])
             keep = ray_idx < n_rays
             t_starts, t_ends, ray_idx = t_starts[keep], t_ends[keep], ray_idx[keep]
             origins, dirs, target = origins[:n_rays], dirs[:n_rays], target[:n_rays]
+        return origins, dirs, target, t_starts, t_ends, ray_idx, []
+
+    def _train_step(self) -> dict:
+        cfg = self.config
+        origins, dirs, target, t_starts, t_ends, ray_idx, proposal_levels = self._training_samples()
+        n_rays = origins.shape[0]
         mids = 0.5 * (t_starts + t_ends)
         points = origins.index_select(0, ray_idx) + dirs.index_select(0, ray_idx) * mids[:, None]
         tv_points = sample_tv_points(self.grid, cfg.tv_points, cfg.tv_min_density, cfg.tv_radius_m, self.generator)
@@ -237,6 +272,11 @@ class NeRFTrainer:
             loss = loss + cfg.depth_rank_weight * self._depth_rank_term(weights, t_starts, t_ends, ray_idx, n_rays)
         if n_tv:
             loss = loss + tv_loss(sigmas[sigmas.shape[0] - n_tv :], cfg.tv_weight)
+        if proposal_levels:
+            edges = torch.cat([t_starts.reshape(n_rays, -1), t_ends.reshape(n_rays, -1)[:, -1:]], 1)
+            field_weights = weights.reshape(n_rays, -1)
+            interlevel = sum(interlevel_loss(edges, field_weights, e, w) for e, w in proposal_levels)
+            loss = loss + cfg.interlevel_weight * interlevel
         refine = cfg.refine_cameras and self.step % cfg.camera_update_every == 0
         self.camera_optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -394,9 +434,12 @@ class NeRFTrainer:
             alive = torch.arange(c0, min(c0 + cfg.render_chunk_rays, n_all), device=self.device)
             t_rgb = torch.ones(alive.numel(), device=self.device)
             t_depth = torch.ones(alive.numel(), device=self.device)
-            for s0 in range(0, n_steps, _STAGE_STEPS):
+            for s0 in range(0, n_steps, _STAGE_STEPS) if self.proposal is None else [0]:  # proposals: one stage
                 o, d = origins[alive], dirs[alive]
-                t_starts, t_ends, idx = self.grid.sample(o, d, boundaries, s0, s0 + _STAGE_STEPS)
+                if self.proposal is None:
+                    t_starts, t_ends, idx = self.grid.sample(o, d, boundaries, s0, s0 + _STAGE_STEPS)
+                else:
+                    t_starts, t_ends, idx, _ = self._proposal_samples(o, d, boundaries, training=False)
                 if t_starts.numel():
                     n = alive.numel()
                     points = o[idx] + d[idx] * (0.5 * (t_starts + t_ends))[:, None]
