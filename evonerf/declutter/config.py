@@ -64,5 +64,8 @@ class DeclutterConfig:
     image-based `evonerf.nerf.evolve.detect_changes`, which needs a pass's new frames before the NeRF trains on
     them (the loop trains on each frame as it arrives) and a full NeRF render of each; the reset boxes come from
     `removal_box` with the `evolve` section's margins either way"""
+    retry_exclusion_m: float = 0.02
+    """after a failed attempt that moved nothing, the next attempt skips planned grasps whose centre is within this of
+    it (the table and so the plan are unchanged: the same grasp would fail again) — our choice (a jaw's width)"""
     pictures: bool = True
     """write a picture per grasp: heightmap, Rad-Net heatmap, chosen grasp, outcome"""

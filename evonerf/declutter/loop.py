@@ -25,7 +25,7 @@ from evonerf.declutter.table import SimTable
 from evonerf.nerf.evolve import removal_box
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["run_round", "scene_seed", "steps_per_frame", "reset_boxes"]
+__all__ = ["run_round", "scene_seed", "steps_per_frame", "reset_boxes", "pick_grasp"]
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +67,15 @@ def reset_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], con
         elif np.abs(now - box).max() > config.declutter.moved_tolerance_m:
             boxes += [removal_box(b[:, :2], config.evolve) for b in (box, now)]
     return boxes
+
+
+def pick_grasp(grasps: list, failed: list, exclusion_m: float):
+    """The best of the planned `grasps` whose centre is not within `exclusion_m` of a grasp in `failed` (grasps
+    that failed on this same table); the best planned one if all are; None if none was planned."""
+    for grasp in grasps:
+        if all(math.hypot(grasp.x - f.x, grasp.y - f.y) > exclusion_m for f in failed):
+            return grasp
+    return grasps[0] if grasps else None
 
 
 def _grasp_json(grasp) -> dict:
@@ -116,6 +125,7 @@ def run_round(
     kinds = [table.kind(i) for i in sorted(table.world.bodies)]
     records: list[dict] = []
     failures_in_row = 0
+    failed_here: list = []  # failed grasps since the table last changed
     end = "cleared"
     try:
         while table.world.bodies:
@@ -169,8 +179,8 @@ def run_round(
                 confidence_trace=trace,
             )
             before = table.boxes()
-            if grasps:
-                grasp = grasps[0]
+            grasp = pick_grasp(grasps, failed_here, c.retry_exclusion_m)
+            if grasp is not None:
                 outcome = table.world.execute_grasp(grasp)
                 object_id = (
                     outcome.object_id if outcome.object_id is not None else table.nearest_object(grasp.x, grasp.y)
@@ -184,10 +194,11 @@ def run_round(
                     reason=outcome.reason,
                 )
             else:
-                grasp = None
                 record.update(object_id=None, object_kind=None, grasp=None, confidence=0.0, success=False)
                 record["reason"] = "no_grasp"
-            perception.scene_changed(reset_boxes(before, table.boxes(), config, grasp))
+            changed = reset_boxes(before, table.boxes(), config, grasp)
+            perception.scene_changed(changed)
+            failed_here = [] if changed else failed_here + ([grasp] if grasp is not None else [])
             record["compute_s"] = round(compute_s, 3)
             failures_in_row = 0 if record["success"] else failures_in_row + 1
             if picture_dir is not None:

@@ -12,7 +12,7 @@ from configs import InputError
 from evonerf.cli import main
 from evonerf.config import Config
 from evonerf.declutter import loop
-from evonerf.declutter.loop import reset_boxes, run_round, steps_per_frame
+from evonerf.declutter.loop import pick_grasp, reset_boxes, run_round, steps_per_frame
 from evonerf.declutter.methods import Method, OraclePerception, build_method
 from evonerf.declutter.run import plan_rounds, read_records, run_declutter
 from evonerf.declutter.table import SimTable
@@ -153,6 +153,14 @@ def test_reset_boxes_cover_the_removed_object_with_the_jaws_and_both_places_of_a
     np.testing.assert_allclose(got[1][0], [-0.3 - m, -0.3 - m, -below])
     np.testing.assert_allclose(got[2][1], [0.15 - 0.3 + m, 0.1 - 0.3 + m, top])
     assert reset_boxes(before, before, config, grasp) == []
+
+
+def test_a_grasp_that_failed_on_an_unchanged_table_is_not_tried_again():
+    planned = [TopDownGrasp(x, 0.0, 0.02, 0.0, 0.06, conf) for x, conf in ((0.0, 0.9), (0.01, 0.8), (0.05, 0.7))]
+    assert pick_grasp(planned, [], 0.02) is planned[0]
+    assert pick_grasp(planned, [planned[0]], 0.02) is planned[2]  # its 1 cm neighbour is the same grasp
+    assert pick_grasp(planned, [planned[0], planned[2]], 0.02) is planned[0]  # all tried: the best again
+    assert pick_grasp([], [planned[0]], 0.02) is None
 
 
 def test_a_pile_settles_on_the_table():
