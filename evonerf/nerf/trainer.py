@@ -1,10 +1,10 @@
 """The incremental NeRF trainer: frames can be added at any time, training runs in short bursts.
 
 `NeRFTrainer` owns the field, the occupancy grid, the optimisers and the frames. Each step samples
-rays from all frames, marches them through occupied cells, composites colour over a random
-background (Huber loss), adds Evo-NeRF A.3's TV term and an optional L1 density prior against fog,
-and refines every frame's extrinsics (Evo-NeRF A.1). Rendering marches in stages and stops rays
-whose transmittance is spent.
+rays from all frames, marches them through occupied cells (or samples them where the proposal
+networks say, `nerf.sampler: proposal`), composites colour over the background (Huber loss), adds
+Evo-NeRF A.3's TV term and an optional L1 density prior against fog, and refines every frame's
+extrinsics (Evo-NeRF A.1). Rendering marches in stages and stops rays whose transmittance is spent.
 """
 
 from __future__ import annotations
@@ -80,7 +80,9 @@ class NeRFTrainer:
         self.boundaries = step_boundaries(
             config.near_m, 2.0 * math.sqrt(3.0) * config.aabb_size_m, config.cone_angle, self.dt_min, config.max_step_m
         )
-        self.proposal = None if config.sampler == "occupancy" else ProposalSampler(config, init).to(self.device)
+        if config.sampler not in ("occupancy", "proposal"):
+            raise InputError(f"nerf.sampler must be occupancy or proposal, got {config.sampler!r}")
+        self.proposal = ProposalSampler(config, init).to(self.device) if config.sampler == "proposal" else None
         params = list(self.field.parameters()) + ([] if self.proposal is None else list(self.proposal.parameters()))
         betas = (config.adam_beta1, config.adam_beta2)
         self.optimizer = FusedAdam(params, lr=config.lr, betas=betas, eps=config.adam_eps)
