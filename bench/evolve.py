@@ -22,7 +22,7 @@ were rendered from, so pose refinement does not confound the comparison.
 The `compare` part fits the old scene from scratch (every 8th view held out) with the default
 NeRF, with the depth-rank loss (prior: `sim_distorted_gt`, see evonerf/nerf/depth_prior.py) and
 with the proposal sampler (at the preset's sparsity weight and at 0.03), and reports object depth
-RMSE on the held-out views and steps/s.
+RMSE and median absolute error on the held-out views, and steps/s.
 
     python -m bench.evolve --out runs/bench_evolve [--parts recovery,compare] [--converge-steps 1000]
 """
@@ -85,13 +85,10 @@ def _recover(trainer, spec, gt, regions, threshold, max_steps, every, progress):
     return steps, curve
 
 
-def _object_depth_rmse(trainer, views) -> float:
-    errs = []
-    for view in views:
-        on_object = view.mask > 0
-        errs.append((trainer.render_depth(view.camera) - view.depth)[on_object])
-    e = np.concatenate(errs)
-    return float(np.sqrt(np.nanmean(e**2)))
+def _object_depth_errors(trainer, views) -> tuple[float, float]:
+    """RMSE and median of |rendered − true| z-depth over the objects' pixels of `views` (NaN renders skipped)."""
+    errs = np.concatenate([(trainer.render_depth(v.camera) - v.depth)[v.mask > 0] for v in views])
+    return float(np.sqrt(np.nanmean(errs**2))), float(np.nanmedian(np.abs(errs)))
 
 
 def _pictures(out: Path, panels: list[tuple[str, np.ndarray]], curves: dict, threshold: float) -> None:
@@ -246,7 +243,9 @@ def _compare(args, config, old_views) -> dict:
         t0 = time.perf_counter()
         fit.train(args.converge_steps, progress=args.progress)
         result[f"compare_{name}_steps_per_s"] = args.converge_steps / (time.perf_counter() - t0)
-        result[f"compare_{name}_object_depth_rmse_m"] = _object_depth_rmse(fit, old_views[::8])
+        rmse, median = _object_depth_errors(fit, old_views[::8])
+        result[f"compare_{name}_object_depth_rmse_m"] = rmse
+        result[f"compare_{name}_object_depth_median_abs_m"] = median
     return result
 
 
