@@ -92,14 +92,19 @@ COARSE = dataclasses.replace(
 """A NeRF small enough to fit the sphere scene and re-learn it after a reset in a few seconds each."""
 
 
+def add_views(trainer, cameras: list[Camera]):
+    """Add each camera's exact view of the sphere scene to `trainer` as a frame; returns the trainer."""
+    for camera in cameras:
+        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    return trainer
+
+
 @functools.cache
 def _fitted_sphere():
     from evonerf.nerf.trainer import NeRFTrainer
 
     cameras = ring_cameras(24)
-    trainer = NeRFTrainer(COARSE, seed=0)
-    for camera in cameras[::2]:
-        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer = add_views(NeRFTrainer(COARSE, seed=0), cameras[::2])
     trainer.train(150)
     return trainer, cameras[1::2]
 

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, fitted_sphere_nerf, render_view, ring_cameras
+from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, add_views, fitted_sphere_nerf, render_view, ring_cameras
 
 from configs import InputError
 from evonerf.nerf.config import EvolveConfig
@@ -44,9 +44,7 @@ def test_removal_box_holds_the_footprint_and_the_open_jaws():
 
 def test_reset_region_changes_exactly_the_cells_in_the_box():
     cameras = ring_cameras(4)
-    trainer = NeRFTrainer(SMALL, seed=0)
-    for camera in cameras[:3]:
-        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer = add_views(NeRFTrainer(SMALL, seed=0), cameras[:3])
     trainer.train(20)
     trainer.grid.values[trainer.grid.values != UNSEEN] += 0.5  # every seen cell occupied, so a reset shows
     trainer.grid.refresh()
@@ -77,17 +75,14 @@ def test_reset_region_changes_exactly_the_cells_in_the_box():
 
 def test_adding_frames_mid_training_keeps_poses_and_optimiser_state():
     cameras = ring_cameras(6)
-    trainer = NeRFTrainer(SMALL, seed=0)
-    for camera in cameras[:4]:
-        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer = add_views(NeRFTrainer(SMALL, seed=0), cameras[:4])
     trainer.train(30)
     poses = [trainer.refined_pose(i) for i in range(4)]
     assert not np.allclose(poses[0], cameras[0].T_world_cam, atol=1e-7)  # refinement did move it
     table = trainer.field.encoding.table
     state = {k: v.clone() if torch.is_tensor(v) else v for k, v in trainer.optimizer.state[table].items()}
     camera_state = trainer.camera_optimizer.state[trainer.pose_deltas[0]]["exp_avg"].clone()
-    for camera in cameras[4:]:
-        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    add_views(trainer, cameras[4:])
     for i in range(4):
         np.testing.assert_array_equal(trainer.refined_pose(i), poses[i])
     for key in ("exp_avg", "exp_avg_sq"):

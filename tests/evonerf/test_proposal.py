@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import torch
-from nerf_scenes import COARSE, render_view, ring_cameras
+from nerf_scenes import COARSE, add_views, ring_cameras
 
 from evonerf.nerf.proposal import dense_weights, interlevel_loss, sample_pdf
 from evonerf.nerf.trainer import NeRFTrainer
@@ -55,10 +55,7 @@ def test_dense_weights_of_an_opaque_interval():
 
 
 def _proposal_trainer(cameras, seed: int = 3) -> NeRFTrainer:
-    trainer = NeRFTrainer(dataclasses.replace(COARSE, sampler="proposal"), seed=seed)
-    for camera in cameras:
-        trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
-    return trainer
+    return add_views(NeRFTrainer(dataclasses.replace(COARSE, sampler="proposal"), seed=seed), cameras)
 
 
 def test_trainer_on_proposals_learns_renders_and_repeats():
