@@ -1,8 +1,10 @@
 """A floating parallel-jaw gripper in pybullet: a generated URDF, moved by a fixed constraint.
 
 The hand's base frame is the grasp frame of `datasets.gripper` (x along the closing axis, z along
-the approach, origin midway between the finger pads); the fingers are prismatic joints along ∓x,
-each position-controlled with a force limit. The hand follows targets through a JOINT_FIXED
+the approach, origin midway between the finger pads); the fingers are prismatic joints along ∓x.
+Closing is speed-limited until both fingers touch, then each finger squeezes with exactly
+`finger_force_n` (an applied joint force): a velocity motor's force is capped by the solver, not by
+its limit, and stalls at a quarter of 20 N. The hand follows targets through a JOINT_FIXED
 constraint with a force limit (VGN's btsim), so it pushes objects but yields to hard obstacles.
 """
 
@@ -95,6 +97,9 @@ class Gripper:
                 lateralFriction=config.finger_friction,
                 spinningFriction=config.finger_spinning_friction_m,
             )
+        self.squeezing = False
+        """True once both closing fingers touch something: each then pushes with `finger_force_n`"""
+        self._closing = False
         self.constraint = client.createConstraint(
             self.uid, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0], [0, 0, 0], position, childFrameOrientation=quaternion
         )
@@ -129,6 +134,7 @@ class Gripper:
     def command_opening(self, opening_m: float) -> None:
         """Drive both fingers toward a jaw opening, each with the force and speed limits."""
         half = float(np.clip(opening_m, 0.0, self.max_width_m)) / 2
+        self._closing = self.squeezing = False
         for joint in _FINGERS:
             self.client.setJointMotorControl2(
                 self.uid,
@@ -138,6 +144,33 @@ class Gripper:
                 force=self.config.finger_force_n,
                 maxVelocity=self.config.finger_speed_m_s,
             )
+
+    def close(self) -> None:
+        """Close the jaws: at most `finger_speed_m_s` until both fingers touch, then squeeze (`before_step`)."""
+        self.command_opening(0.0)
+        self._closing = True
+
+    def before_step(self) -> None:
+        """Called before every physics step: switches a closing hand to squeezing, and applies the squeeze.
+
+        pybullet clears applied joint forces after each step, so the squeeze is applied anew every step.
+        """
+        if self._closing and not self.squeezing and all(self.finger_contacts()):
+            self.squeezing = True
+            for joint in _FINGERS:  # release the velocity motor; the applied force alone drives the finger
+                self.client.setJointMotorControl2(self.uid, joint, self.client.VELOCITY_CONTROL, force=0.0)
+        if self.squeezing:
+            for joint in _FINGERS:
+                self.client.setJointMotorControl2(
+                    self.uid, joint, self.client.TORQUE_CONTROL, force=-self.config.finger_force_n
+                )
+
+    def finger_normal_forces(self, body_uid: int) -> tuple[float, float]:
+        """Total normal force each finger (−x, +x) exerts on one body now, newtons."""
+        return tuple(
+            float(sum(p[9] for p in self.client.getContactPoints(bodyA=self.uid, bodyB=body_uid, linkIndexA=joint)))
+            for joint in _FINGERS
+        )
 
     def opening(self) -> float:
         """Distance between the fingers' inner faces now, metres."""

@@ -129,6 +129,7 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance the physics `n` steps."""
         for _ in range(n):
+            self.gripper.before_step()
             self.client.stepSimulation()
         self.steps += n
 
@@ -148,7 +149,7 @@ class World:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _move(self, T_world_target: np.ndarray, abort_on_contact: bool) -> bool:
+    def move_hand(self, T_world_target: np.ndarray, abort_on_contact: bool = False) -> bool:
         """Drive the hand in a straight line to a target pose; False if it touched something on the way."""
         c = self.config
         T_start = self.gripper.pose()
@@ -197,11 +198,11 @@ class World:
         held, closed, reason = None, None, "success"
         if self.gripper.penetrates(others):
             reason = "pregrasp_collision"
-        elif not self._move(T_world_grasp, abort_on_contact=True):
+        elif not self.move_hand(T_world_grasp, abort_on_contact=True):
             reason = "approach_collision"
         else:
             heights = {object_id: b.centre_world()[2] for object_id, b in self.bodies.items()}
-            self.gripper.command_opening(0.0)
+            self.gripper.close()
             self.step_for(c.close_s)
             closed = self.gripper.opening()
             between = self._between_fingers()
@@ -210,7 +211,7 @@ class World:
             else:
                 T_world_lift = self.gripper.pose()
                 T_world_lift[2, 3] += c.lift_height_m
-                self._move(T_world_lift, abort_on_contact=False)
+                self.move_hand(T_world_lift, abort_on_contact=False)
                 self.step_for(c.hold_s)
                 held = self._between_fingers()
                 rose = held is not None and (

@@ -1,5 +1,6 @@
 """The pybullet simulator: grasps that must lift, grasps that must miss, settling, caching, determinism."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -60,6 +61,25 @@ def test_top_down_grasp_at_box_centre_lifts_and_removes_it(config, turn):
         assert outcome.closed_width_m == pytest.approx(BOX_SIZE[0], abs=0.002)  # the fingers stopped on the box
         assert world.object_poses() == {}
         assert outcome.sim_seconds > config.close_s + config.hold_s
+
+
+@pytest.mark.parametrize("force_n", [10.0, 20.0, 40.0])
+def test_the_hand_squeezes_a_held_box_with_the_configured_force(config, force_n):
+    """The velocity motor alone stalls near 5 N whatever its limit; the squeeze must be what the labels assume."""
+    dynamics = dataclasses.replace(config.gripper, finger_force_n=force_n)
+    with World.from_scene(_box_scene(), dataclasses.replace(config, gripper=dynamics)) as world:
+        box = world.bodies[1].uid
+        T_world_grasp = _box_grasp().T_world_grasp()
+        world.gripper.teleport(T_world_grasp, BOX_SIZE[0] + 0.01)
+        world.gripper.close()
+        world.step_for(config.close_s)
+        assert world.gripper.squeezing
+        np.testing.assert_allclose(world.gripper.finger_normal_forces(box), force_n, rtol=0.1)
+        T_world_grasp[2, 3] += config.lift_height_m
+        world.move_hand(T_world_grasp)
+        world.step_for(config.hold_s)
+        assert world.bodies[1].centre_world()[2] > BOX_SIZE[2] / 2 + 0.9 * config.lift_height_m
+        np.testing.assert_allclose(world.gripper.finger_normal_forces(box), force_n, rtol=0.1)
 
 
 def test_grasp_beside_box_closes_on_air_and_leaves_it(config):
@@ -162,13 +182,14 @@ def test_convex_mesh_needs_no_vhacd(tmp_path, monkeypatch):
 
 
 def _tipping_grasp() -> TopDownGrasp:
-    """Pads centred 2 mm below the box's top edge (12 mm of pad on it): the lift tips the box over."""
+    """Pads centred 2 mm below the box's top edge (12 mm of pad on it): a weak grip tips the box over on the lift."""
     grasp = _box_grasp()
     return TopDownGrasp(grasp.x, grasp.y, BOX_SIZE[2] - 0.002, grasp.theta, grasp.width, 1.0)
 
 
 def test_knocked_over_object_stays_where_physics_leaves_it(config):
-    with World.from_scene(_box_scene(), config) as world:
+    weak = dataclasses.replace(config, gripper=dataclasses.replace(config.gripper, finger_force_n=5.0))
+    with World.from_scene(_box_scene(), weak) as world:
         outcome = world.execute_grasp(_tipping_grasp())
         assert not outcome.success and outcome.reason == "not_lifted" and outcome.object_id == 1
         T_world_obj = world.object_poses()[1]
