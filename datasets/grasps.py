@@ -16,8 +16,11 @@ import trimesh
 
 from configs import InputError
 from datasets.gripper import Gripper, GripperConfig, close_jaws
+from datasets.heightmap import mesh_heightmap
 from datasets.objects import MeshError
 from datasets.scene import fcl_object
+from radnet.hand import FitConfig, fit_top_down
+from radnet.heightmap import HeightmapSpec
 
 __all__ = [
     "GraspConfig",
@@ -27,6 +30,7 @@ __all__ = [
     "check_mesh",
     "rotate_about",
     "sample_antipodal",
+    "sample_top_down",
 ]
 
 _UNIT_TOL = 1e-6
@@ -38,6 +42,8 @@ class GraspConfig:
     """Grasp labelling: gripper, antipodal sampling and robust wrench resistance."""
 
     gripper: GripperConfig = field(default_factory=GripperConfig)
+    fit: FitConfig = field(default_factory=FitConfig)
+    """how a top-down grasp is fitted to a heightmap: the rule the top-down labels and every planner share"""
     n_stable_poses: int = 10
     """the most probable stable poses labelled per object — 10, Evo-NeRF B"""
     n_grasps_per_pose: int = 1000
@@ -71,6 +77,9 @@ class GraspConfig:
     """std of the grasp rotation noise per axis (rotation vector), radians — 0.003 rad, Evo-NeRF B"""
     top_down_tolerance_rad: float = 0.2
     """a grasp is top-down if its approach is within this of world −z, radians — our choice"""
+    min_quality: float = 0.5
+    """a label of at least this robust quality counts as a grasp that holds: coverage counts objects with one,
+    and the `label` planner plans only those — 0.5, the success threshold of Dex-Net 2.0's labels"""
 
 
 @dataclass(frozen=True)
@@ -343,3 +352,63 @@ def sample_antipodal(
         found.append(batch)
         total += len(batch)
     return GraspBatch.concatenate(found)[:n]
+
+
+def sample_top_down(
+    mesh: trimesh.Trimesh,
+    n: int,
+    rng: np.random.Generator,
+    config: GraspConfig,
+    metres_per_px: float,
+    T_table_obj: np.ndarray | None = None,
+) -> GraspBatch:
+    """Up to `n` vertical grasps on `mesh` resting at `T_table_obj`, labelled as they will be executed.
+
+    Candidate locations (object pixels of the object's ground-truth heightmap at `metres_per_px`, jittered
+    within the pixel) and closing angles (uniform in [0, π)) are fitted to that heightmap by
+    `radnet.hand.fit_top_down`, the rule every planner executes through, which gives the centre, the height
+    and the opening. The full fingers then close onto the mesh (`close_jaws`); kept grasps touch it with both
+    fingers and the open hand clears the object and the table along its vertical approach.
+
+    Returns:
+        GraspBatch in the object frame, approach = the table's −z, width = the distance between the contacts.
+    """
+    check_mesh(mesh)
+    check_config(config)
+    if n < 0 or not metres_per_px > 0:
+        raise InputError(f"need n >= 0 grasps and metres_per_px > 0, got {n} and {metres_per_px}")
+    T = np.eye(4) if T_table_obj is None else np.asarray(T_table_obj, dtype=np.float64)
+    placed = mesh.copy().apply_transform(T)
+    g, gripper = config.gripper, Gripper(config.gripper)
+    lo, hi = placed.bounds
+    reach = g.max_width_m + g.open_margin_m + g.finger_thickness_m + g.palm_width_m / 2
+    size = int(math.ceil((max(hi[:2] - lo[:2]) + 2 * reach) / metres_per_px))
+    spec = HeightmapSpec(size, metres_per_px, tuple((lo[:2] + hi[:2]) / 2))
+    height = mesh_heightmap(placed, spec, ceiling_m=hi[2] + 0.01)
+    vs, us = np.nonzero(height >= config.fit.table_clearance_m)
+    self_fcl, self_bounds = [fcl_object(placed)], [placed.bounds]
+    found: list[GraspBatch] = []
+    total = 0
+    for _ in range(config.max_sampling_rounds):
+        if total >= n or not len(us):
+            break
+        pick = rng.integers(len(us), size=max(4 * n, 256))
+        u = us[pick] + rng.uniform(-0.5, 0.5, len(pick))
+        v = vs[pick] + rng.uniform(-0.5, 0.5, len(pick))
+        fitted = fit_top_down(height, spec, u, v, rng.uniform(0.0, math.pi, len(pick)), g, config.fit)
+        fitted = {k: getattr(fitted, k)[fitted.valid] for k in ("u", "v", "theta", "z", "opening")}
+        x, y = spec.pixel_to_world(fitted["u"], fitted["v"])
+        centers = np.stack([x, y, fitted["z"]], axis=1)
+        axes = np.stack([np.cos(fitted["theta"]), np.sin(fitted["theta"]), np.zeros(len(x))], axis=1)
+        approaches = np.tile([0.0, 0.0, -1.0], (len(x), 1))
+        contacts = close_jaws(placed, centers, axes, approaches, fitted["opening"], g)
+        ok = contacts.valid & (contacts.widths >= g.min_width_m)
+        batch = GraspBatch(centers, axes, approaches, np.where(ok, contacts.widths, 0.0))
+        T_table_grasp = batch.T_obj_grasp()
+        ok &= ~gripper.below_table(T_table_grasp, fitted["opening"], g.approach_distance_m)
+        idx = np.nonzero(ok)[0]
+        hit = gripper.collides(T_table_grasp[idx], fitted["opening"][idx], self_fcl, self_bounds, g.approach_distance_m)
+        ok[idx[hit]] = False
+        found.append(batch[ok])
+        total += int(ok.sum())
+    return GraspBatch.concatenate(found)[:n].transformed(np.linalg.inv(T))

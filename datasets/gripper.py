@@ -3,53 +3,22 @@
 The grasp frame has x along the closing axis, z along the approach (the gripper moves along +z to
 reach the object) and y = z × x; its origin is the grasp centre, midway between the finger pads.
 The fingers' inner faces sit at x = ±width/2; their pads are centred on z = 0. `close_jaws` finds
-where the flat pads, probed by a grid of rays, first touch a mesh.
+where the fingers' flat inner faces, probed by a grid of rays, first touch a mesh. The dimensions
+are `radnet.hand.GripperConfig`, the one hand geometry the planners and the simulator share.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import fcl
 import numpy as np
 import trimesh
 
-from configs import InputError
+from radnet.hand import GripperConfig, check_gripper
 
 __all__ = ["GripperConfig", "Gripper", "Contacts", "close_jaws"]
-
-
-@dataclass
-class GripperConfig:
-    """Dimensions of the parallel-jaw gripper (YuMi-like by default)."""
-
-    max_width_m: float = 0.05
-    """largest jaw opening (stroke), metres — 50 mm, the ABB YuMi smart gripper's 0-50 mm stroke"""
-    min_width_m: float = 0.0
-    """smallest jaw opening, metres — 0, the YuMi fingers close fully"""
-    finger_length_m: float = 0.04
-    """finger length from palm to tip, metres — 40 mm, our estimate of the YuMi standard fingers"""
-    finger_width_m: float = 0.02
-    """finger size across the closing plane (grasp y), metres — 20 mm, our estimate of the YuMi fingers"""
-    finger_thickness_m: float = 0.008
-    """finger size along the closing axis, metres — 8 mm, our estimate of the YuMi fingers"""
-    pad_length_m: float = 0.02
-    """contact pad length along the approach, metres; the grasp centre is the pad centre — 20 mm, our choice"""
-    palm_width_m: float = 0.08
-    """palm size along the closing axis, metres — 80 mm, our estimate of the YuMi smart gripper body"""
-    palm_thickness_m: float = 0.035
-    """palm size across the closing plane (grasp y), metres — 35 mm, our estimate of the YuMi gripper body"""
-    palm_height_m: float = 0.05
-    """palm size along the approach, metres — 50 mm, our estimate of the YuMi gripper body"""
-    pad_points: int = 3
-    """contact probes per pad side: a pad_points × pad_points grid over the finger pad — 3, our choice"""
-    pad_compliance_m: float = 0.004
-    """pad probes this close to the first touch also touch: the give of silicone finger pads, metres — 4 mm,
-    our choice (with 2 mm, rigid-like pads, top-down rim pinches on wine glasses score almost nothing)"""
-    open_margin_m: float = 0.01
-    """jaws open this far beyond each contact before closing, metres — 10 mm, our choice (> 3σ of pose noise)"""
-    approach_distance_m: float = 0.1
-    """length of the straight approach path checked for collisions behind the grasp pose, metres — our choice"""
 
 
 class Gripper:
@@ -57,42 +26,20 @@ class Gripper:
 
     def __init__(self, config: GripperConfig | None = None):
         self.config = config or GripperConfig()
-        c = self.config
-        sizes = {
-            name: getattr(c, name)
-            for name in (
-                "finger_length_m",
-                "finger_width_m",
-                "finger_thickness_m",
-                "pad_length_m",
-                "palm_width_m",
-                "palm_thickness_m",
-                "palm_height_m",
-            )
-        }
-        bad = [name for name, value in sizes.items() if not value > 0]
-        if bad:
-            raise InputError(f"grasps.gripper.{bad[0]} must be positive, got {sizes[bad[0]]}")
-        if not 0 <= c.min_width_m < c.max_width_m:
-            raise InputError(
-                f"grasps.gripper: need 0 <= min_width_m < max_width_m, got {c.min_width_m}, {c.max_width_m}"
-            )
-        if c.palm_width_m < c.max_width_m + 2 * c.finger_thickness_m:
-            raise InputError(
-                f"grasps.gripper.palm_width_m = {c.palm_width_m} is narrower than the open fingers "
-                f"({c.max_width_m + 2 * c.finger_thickness_m} m)"
-            )
-        if c.open_margin_m < 0 or c.approach_distance_m < 0 or c.pad_compliance_m < 0:
-            raise InputError("grasps.gripper.open_margin_m, pad_compliance_m and approach_distance_m must be >= 0")
-        if c.pad_points < 1:
-            raise InputError(f"grasps.gripper.pad_points must be >= 1, got {c.pad_points}")
+        check_gripper(self.config)
 
     def pad_offsets(self) -> np.ndarray:
-        """(P, 2) grasp-frame (y, z) of the contact probes on each finger pad, P = pad_points²."""
+        """(P, 2) grasp-frame (y, z) of the contact probes on each finger's inner face.
+
+        `pad_points` across the finger; along the approach from the tip to the palm at the spacing the pad's
+        `pad_points` rows would have (at most 5 mm), so a rim that meets the finger above its pad stops it.
+        """
         c = self.config
         n = c.pad_points
         ys = np.linspace(-c.finger_width_m / 2, c.finger_width_m / 2, n) if n > 1 else np.zeros(1)
-        zs = np.linspace(-c.pad_length_m / 2, c.pad_length_m / 2, n) if n > 1 else np.zeros(1)
+        spacing = min(c.pad_length_m / max(n - 1, 1), 0.005)
+        tip = c.pad_length_m / 2
+        zs = np.linspace(tip, tip - c.finger_length_m, math.ceil(c.finger_length_m / spacing) + 1)
         return np.stack(np.meshgrid(ys, zs, indexing="ij"), axis=-1).reshape(-1, 2)
 
     def opening(self, width_m: np.ndarray | float) -> np.ndarray:

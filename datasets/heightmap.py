@@ -8,7 +8,7 @@ import trimesh
 from datasets.scene import Scene
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["gt_heightmap"]
+__all__ = ["gt_heightmap", "mesh_heightmap"]
 
 
 def gt_heightmap(scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> np.ndarray:
@@ -17,10 +17,16 @@ def gt_heightmap(scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> 
     Rays start at `ceiling_m` (the height above which NeRF depth ignores density, Evo-NeRF C.1) and
     point down; where they meet no object they meet the table, height 0.
     """
+    meshes = trimesh.util.concatenate(scene.world_meshes()) if scene.objects else None
+    return mesh_heightmap(meshes, spec, ceiling_m)
+
+
+def mesh_heightmap(mesh_world: trimesh.Trimesh | None, spec: HeightmapSpec, ceiling_m: float = 0.35) -> np.ndarray:
+    """`gt_heightmap` of one world-frame mesh (None: the bare table), (H, W) float32 metres."""
     x, y = spec.pixel_centres_world()
     heights = np.zeros(x.size, dtype=np.float64)
-    if scene.objects:
-        meshes = trimesh.util.concatenate(scene.world_meshes())
+    if mesh_world is not None:
+        meshes = mesh_world
         origins = np.stack([x.ravel(), y.ravel(), np.full(x.size, ceiling_m)], axis=1)
         directions = np.tile([0.0, 0.0, -1.0], (x.size, 1))
         locations, rays, _ = meshes.ray.intersects_location(origins, directions, multiple_hits=False)

@@ -19,7 +19,7 @@ import trimesh
 from tqdm import tqdm
 
 from configs import InputError
-from datasets.grasps import GraspBatch, GraspConfig, check_mesh, sample_antipodal
+from datasets.grasps import GraspBatch, GraspConfig, check_mesh, sample_antipodal, sample_top_down
 from datasets.gripper import Gripper
 from datasets.quality import object_mass, robust_wrench_resistance_batch
 from datasets.scene import Scene, fcl_object, stable_poses
@@ -37,8 +37,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-_POSE_MATCH_COS = math.cos(1e-3)
-"""A scene object rests on a labelled stable pose if their up directions agree within 1 mrad."""
+POSE_TOLERANCE_RAD = 1e-3
+"""A composed scene object rests on a labelled stable pose if their up directions agree within 1 mrad."""
 
 
 @dataclass
@@ -105,6 +105,7 @@ def label_object(
     config: GraspConfig,
     progress: bool = False,
     pose_indices: Sequence[int] | None = None,
+    top_down_metres_per_px: float | None = None,
 ) -> ObjectLabels:
     """Sample and score grasps on each of the object's most probable stable poses (Evo-NeRF B).
 
@@ -115,6 +116,8 @@ def label_object(
         progress: show a progress bar over the stable poses.
         pose_indices: label only these stable poses (indices into `stable_poses(mesh, n)`, most
             probable first), e.g. the one an object of a scene rests on; default the first `n_stable_poses`.
+        top_down_metres_per_px: label vertical grasps fitted to the object's heightmap at this pixel pitch
+            (`sample_top_down`, executed as labelled) instead of 6-DoF antipodal grasps (`sample_antipodal`).
 
     Returns:
         ObjectLabels with up to `n_stable_poses` poses of up to `n_grasps_per_pose` grasps each.
@@ -132,7 +135,10 @@ def label_object(
     poses = []
     for index in tqdm(indices, desc="stable poses", unit="pose", disable=not progress):
         T_table_obj = transforms[index]
-        grasps = sample_antipodal(mesh, config.n_grasps_per_pose, rng, config, T_table_obj)
+        if top_down_metres_per_px is None:
+            grasps = sample_antipodal(mesh, config.n_grasps_per_pose, rng, config, T_table_obj)
+        else:
+            grasps = sample_top_down(mesh, config.n_grasps_per_pose, rng, config, top_down_metres_per_px, T_table_obj)
         if len(grasps) == 0:
             log.debug("stable pose %d has no reachable antipodal grasp; ignored", index)
             continue
@@ -142,17 +148,21 @@ def label_object(
     return ObjectLabels(poses, mass)
 
 
-def _matching_pose(labels: ObjectLabels, T_world_obj: np.ndarray) -> PoseLabels | None:
+def _matching_pose(labels: ObjectLabels, T_world_obj: np.ndarray, tolerance_rad: float) -> PoseLabels | None:
     """The labelled stable pose the object rests on: the one whose up direction in the object frame agrees."""
     up_obj = np.asarray(T_world_obj)[2, :3]
     for pose in labels.poses:
-        if float(pose.T_table_obj[2, :3] @ up_obj) >= _POSE_MATCH_COS:
+        if float(pose.T_table_obj[2, :3] @ up_obj) >= math.cos(tolerance_rad):
             return pose
     return None
 
 
 def scene_grasps(
-    scene: Scene, object_labels: Sequence[ObjectLabels], config: GraspConfig, top_down: bool = False
+    scene: Scene,
+    object_labels: Sequence[ObjectLabels],
+    config: GraspConfig,
+    top_down: bool = False,
+    pose_tolerance_rad: float = POSE_TOLERANCE_RAD,
 ) -> SceneGrasps:
     """Each object's labelled grasps under its scene pose, without those that collide.
 
@@ -165,6 +175,8 @@ def scene_grasps(
         object_labels: `label_object` results, one per `scene.objects` entry, same order.
         config: gripper and filtering parameters.
         top_down: keep only grasps a top-down approach can execute.
+        pose_tolerance_rad: how far an object's up direction may be from its labelled pose's (objects that
+            settled in a simulator tilt a little).
 
     Returns:
         SceneGrasps in the world frame.
@@ -181,7 +193,7 @@ def scene_grasps(
     kept: list[GraspBatch] = []
     qualities, ids = [], []
     for i, (obj, labels) in enumerate(zip(scene.objects, object_labels, strict=True)):
-        pose = _matching_pose(labels, obj.T_world_obj)
+        pose = _matching_pose(labels, obj.T_world_obj, pose_tolerance_rad)
         if pose is None:
             log.debug("object %d rests on no labelled stable pose; it has no grasps", obj.object_id)
             continue
@@ -254,5 +266,8 @@ def label_scene(
     """
     if grasps_per_pose is not None:
         config = dataclasses.replace(config, n_grasps_per_pose=int(grasps_per_pose))
-    object_labels = [label_object(o.mesh, rng, config, pose_indices=[o.stable_pose]) for o in scene.objects]
+    object_labels = [
+        label_object(o.mesh, rng, config, pose_indices=[o.stable_pose], top_down_metres_per_px=spec.metres_per_px)
+        for o in scene.objects
+    ]
     return project_top_down(scene_grasps(scene, object_labels, config, top_down=True), spec)

@@ -39,7 +39,7 @@ class RadNetConfig:
 
 @dataclass
 class PredictConfig:
-    """Turning the two nets' outputs into world-frame top-down grasps."""
+    """Turning the two nets' outputs into world-frame top-down grasps (the hand's fit is `grasps.fit`)."""
 
     nms_radius_px: int = 6
     """non-maximum suppression: no two returned grasps are closer than this, pixels — our choice (2.7 cm)"""
@@ -47,11 +47,5 @@ class PredictConfig:
     """pixels lower than this above the table are not objects and never grasped, metres — our choice"""
     max_height_m: float = 0.35
     """heights above this are clipped to it (floaters), metres — 0.35, Evo-NeRF C.1"""
-    grasp_depth_m: float = 0.02
-    """the grasp centre sits this far below the surface seen at the pixel, metres — our choice"""
-    min_grasp_z_m: float = 0.012
-    """lowest grasp centre above the table, metres — half the 20 mm finger pad + 2 mm clearance, so fingertips
-    stay off the table; matches the project's YuMi-like gripper (`datasets.gripper.GripperConfig`)"""
-    gripper_width_m: float = 0.05
-    """jaw opening of every returned grasp, metres — the 50 mm stroke of the project's YuMi-like gripper
-    (`datasets.gripper.GripperConfig`; radnet does not import datasets, so keep the two in step)"""
+    peaks_per_grasp: int = 4
+    """location peaks fitted per grasp asked for; peaks the hand cannot take are skipped — our choice"""

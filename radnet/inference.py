@@ -17,6 +17,7 @@ import torch.nn.functional as F
 from configs import InputError
 from radnet import groups
 from radnet.config import PredictConfig
+from radnet.hand import FitConfig, GripperConfig, fit_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 from radnet.model import RadNet
 
@@ -90,8 +91,13 @@ def predict(
     k: int = 1,
     config: PredictConfig | None = None,
     centre_xy: tuple[float, float] = (0.0, 0.0),
+    gripper: GripperConfig | None = None,
+    fit: FitConfig | None = None,
 ) -> list[TopDownGrasp]:
-    """The `k` best top-down grasps of a heightmap, best first (fewer if fewer objects pixels survive NMS).
+    """The `k` best top-down grasps of a heightmap, best first (fewer if fewer object pixels give one).
+
+    Rad-Net says where and at which angle; `radnet.hand.fit_top_down` says how the hand takes it (height,
+    opening, the run's middle), the rule the labels were made with. Locations the hand cannot take are skipped.
 
     Args:
         net: a `RadNet` (or its `export()`), used in eval mode.
@@ -101,11 +107,12 @@ def predict(
         k: number of grasps wanted.
         config: NMS, masking and grasp-geometry settings.
         centre_xy: world (x, y) of the heightmap centre, metres.
+        gripper, fit: the hand and the fitting rule (`grasps.gripper`, `grasps.fit` of the root config).
 
     Returns:
-        `TopDownGrasp`s: world x, y; z = surface height − `grasp_depth_m` (at least `min_grasp_z_m`); theta the
-        centre of the best rotation bin; width `gripper_width_m`; confidence = the location net's success
-        probability at the pixel, in [0, 1]. Empty if no pixel is an object.
+        `TopDownGrasp`s: world x, y, z and width of the fitted grasp; theta the centre of the best rotation bin;
+        confidence = the location net's success probability at the pixel, in [0, 1]. Empty if no pixel is an
+        object or the hand fits none of the peaks.
     """
     config = config or PredictConfig()
     if k < 1:
@@ -119,7 +126,7 @@ def predict(
     x = torch.from_numpy(filled)[None, None].to(_device(net))
     prob = torch.sigmoid(net.location(x))[0, 0].cpu().numpy()
     score = np.where(object_mask(h, config.object_min_height_m), prob, -np.inf)
-    peaks = nms_peaks(score, k, config.nms_radius_px)
+    peaks = nms_peaks(score, k * config.peaks_per_grasp, config.nms_radius_px)
     if not peaks:
         net.train(was_training)
         return []
@@ -128,13 +135,22 @@ def predict(
     net.train(was_training)
     angles = groups.bin_angles(net.bins)
     spec = HeightmapSpec(h.shape[0], metres_per_px, centre_xy)
-    grasps = []
-    for (v, u), row in zip(peaks, logits, strict=True):
-        wx, wy = spec.pixel_to_world(u, v)
-        z = max(float(filled[v, u]) - config.grasp_depth_m, config.min_grasp_z_m)
-        theta = float(angles[int(np.argmax(row))]) % math.pi
-        grasps.append(TopDownGrasp(float(wx), float(wy), z, theta, config.gripper_width_m, float(prob[v, u])))
-    return grasps
+    vs, us = np.array(peaks, dtype=np.float64).T
+    theta = angles[np.argmax(logits, axis=1)] % math.pi
+    fitted = fit_top_down(h, spec, us, vs, theta, gripper or GripperConfig(), fit)
+    x, y = spec.pixel_to_world(fitted.u, fitted.v)
+    grasps = [
+        TopDownGrasp(
+            float(x[i]),
+            float(y[i]),
+            float(fitted.z[i]),
+            float(fitted.theta[i]),
+            float(fitted.width[i]),
+            float(prob[peaks[i]]),
+        )
+        for i in np.nonzero(fitted.valid)[0]
+    ]
+    return grasps[:k]
 
 
 def _device(net: torch.nn.Module) -> torch.device:

@@ -171,7 +171,15 @@ def _pictures(checkpoint: Path, val_set: SceneSamples, config, out: Path) -> lis
         scene = val_set.scene(index)
         metres_per_px = float(scene.meta.get("metres_per_px", config.heightmap.metres_per_px))
         heatmap = predict_maps(net, scene.heightmap_m, config.predict)
-        grasps = predict(net, scene.heightmap_m, metres_per_px, k=5, config=config.predict)
+        grasps = predict(
+            net,
+            scene.heightmap_m,
+            metres_per_px,
+            5,
+            config.predict,
+            gripper=config.grasps.gripper,
+            fit=config.grasps.fit,
+        )
         spec = HeightmapSpec(scene.heightmap_m.shape[0], metres_per_px)
         name = f"val_{entry.id}.png"
         draw_grasps(out / name, scene.heightmap_m, heatmap, grasps, spec, title=f"scene {entry.id}")

@@ -82,7 +82,8 @@ def run(args: argparse.Namespace, config: Config) -> None:
     for method, m in summary.items():
         print(
             f"{method}: success {m['success_rate'] if m['success_rate'] is None else round(m['success_rate'], 3)}, "
-            f"cleared {round(m['cleared_rate'], 3)}, {m['grasps']} grasps, {m['mean_frames_captured']} frames/grasp"
+            f"cleared {round(m['cleared_rate'], 3)}, {m['grasps']} grasps executed, {m['no_grasp']} attempts without "
+            f"a grasp, coverage {round(m['coverage'], 3)}, {m['mean_frames_captured']} frames/grasp"
         )
     print(f"records: {args.out / 'grasps.jsonl'}, {args.out / 'rounds.jsonl'}; metrics: {args.out / 'metrics.json'}")
     print(f"pictures: {args.out / 'rates.png'} and {args.out / 'grasps'}/*.png")

@@ -52,7 +52,14 @@ def run(args: argparse.Namespace, config: Config) -> None:
     net = radnet.load(args.checkpoint).export()
     hc = config.heightmap
     grasps = predict(
-        net, heightmap, hc.metres_per_px, k=args.k, config=config.predict, centre_xy=(hc.centre_x_m, hc.centre_y_m)
+        net,
+        heightmap,
+        hc.metres_per_px,
+        k=args.k,
+        config=config.predict,
+        centre_xy=(hc.centre_x_m, hc.centre_y_m),
+        gripper=config.grasps.gripper,
+        fit=config.grasps.fit,
     )
     heatmap = predict_maps(net, heightmap, config.predict)
     out = args.out

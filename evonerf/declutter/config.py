@@ -10,7 +10,7 @@ from typing import Literal
 
 __all__ = ["DeclutterConfig", "METHODS", "CAPTURES"]
 
-METHODS = ("evonerf", "scratch", "analytic", "oracle", "rgbd")
+METHODS = ("evonerf", "scratch", "analytic", "oracle", "label", "rgbd")
 """the planners the loop compares (see `evonerf.declutter.methods`)"""
 CAPTURES = ("early", "full")
 """capture modes: stop when Rad-Net is confident (Evo-NeRF's early stop), or always the whole trajectory"""
@@ -20,8 +20,8 @@ CAPTURES = ("early", "full")
 class DeclutterConfig:
     """Sequential decluttering in simulation (Evo-NeRF D.2; VGN's protocol as an option)."""
 
-    methods: tuple[str, ...] = ("evonerf", "scratch", "analytic", "oracle", "rgbd")
-    """methods to run, each on every scene — evonerf, scratch, analytic, oracle, rgbd"""
+    methods: tuple[str, ...] = ("evonerf", "scratch", "analytic", "oracle", "label", "rgbd")
+    """methods to run, each on every scene — evonerf, scratch, analytic, oracle, label (the upper bound), rgbd"""
     captures: tuple[str, ...] = ("early", "full")
     """capture modes to run — early (stop when Rad-Net is confident) and full (the whole trajectory), Evo-NeRF
     Table 1's two columns"""

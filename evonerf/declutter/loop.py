@@ -91,6 +91,7 @@ def run_round(
     meshes=None,
     picture_dir: Path | None = None,
     progress=None,
+    labels=None,
 ) -> tuple[list[dict], dict]:
     """Run one round; returns its grasp records (one per attempt) and its round record.
 
@@ -104,13 +105,14 @@ def run_round(
         meshes: user meshes by name instead of procedural glassware.
         picture_dir: where the per-grasp pictures go (None: no pictures).
         progress: a tqdm bar to post the round's state to, or None.
+        labels: the `TopDownLabels` store for coverage and the `label` method; None makes one for this round.
     """
+    from evonerf.planners.label import TopDownLabels, coverage, resting_side
+
     c = config.declutter
     key = {"method": method_name, "capture": capture, "scene": scene}
-    method = build_method(method_name, config, net, _seed(config.seed, scene, method_name))
     spec = HeightmapSpec.from_config(config.heightmap)
-    K = intrinsics(config.trajectory)
-    clean_poses = capture_poses(config.trajectory) if method.perception.takes_frames else []
+    labels = labels or TopDownLabels(config.grasps, spec.metres_per_px, config.seed)
     n_steps = steps_per_frame(config)
     table = SimTable(
         scene_seed(config.seed, scene),
@@ -122,7 +124,15 @@ def run_round(
         c,
         meshes,
     )
+    method = build_method(method_name, config, net, _seed(config.seed, scene, method_name), table, labels)
+    K = intrinsics(config.trajectory)
+    clean_poses = capture_poses(config.trajectory) if method.perception.takes_frames else []
     kinds = [table.kind(i) for i in sorted(table.world.bodies)]
+    covered = coverage(labels, table.scene(), config.grasps.min_quality)
+    objects = [
+        dict(object_id=o.object_id, kind=o.kind, resting=resting_side(o.T_world_obj), covered=covered[o.object_id])
+        for o in table.scene().objects
+    ]
     records: list[dict] = []
     failures_in_row = 0
     failed_here: list = []  # failed grasps since the table last changed
@@ -188,13 +198,16 @@ def run_round(
                 record.update(
                     object_id=object_id,
                     object_kind=table.kind(object_id) if object_id is not None else None,
+                    object_covered=covered.get(object_id) if object_id is not None else None,
                     grasp=_grasp_json(grasp),
                     confidence=round(float(grasp.confidence), 6),
                     success=bool(outcome.success),
                     reason=outcome.reason,
                 )
             else:
-                record.update(object_id=None, object_kind=None, grasp=None, confidence=0.0, success=False)
+                record.update(
+                    object_id=None, object_kind=None, object_covered=None, grasp=None, confidence=0.0, success=False
+                )
                 record["reason"] = "no_grasp"
             changed = reset_boxes(before, table.boxes(), config, grasp)
             perception.scene_changed(changed)
@@ -209,6 +222,9 @@ def run_round(
                 record["picture"] = f"{picture_dir.name}/{name}"
             records.append(record)
             log.debug("round %s attempt %d: %s", key, attempt, record["reason"])
+            if grasp is None and not method.perception.takes_frames:  # the same table gives the same empty plan
+                end = "no_grasp"
+                break
     finally:
         table.close()
     successes = sum(r["success"] for r in records)
@@ -216,6 +232,8 @@ def run_round(
         key,
         n_objects=table.n_objects,
         kinds=kinds,
+        objects=objects,
+        covered=sum(covered.values()),
         attempts=len(records),
         successes=successes,
         cleared=successes,

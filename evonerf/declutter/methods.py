@@ -6,6 +6,7 @@
 | `scratch` | a NeRF trained from scratch on each capture pass | Rad-Net |
 | `analytic` | the evolving NeRF | the analytic antipodal planner (Dex-Net 2.0's analytic baseline in spirit) |
 | `oracle` | ground-truth heights (no capture) | Rad-Net |
+| `label` | ground-truth heights (no capture) | the best ground-truth label, fitted as Rad-Net is: the upper bound |
 | `rgbd` | a simulated depth sensor that misreads glass, views fused | Rad-Net |
 
 Every perception takes the frames of a capture pass (`observe`), trains between them (`train`), and renders the
@@ -135,9 +136,12 @@ class Method:
     judge: object
 
 
-def build_method(name: str, config, net, seed: int) -> Method:
-    """The method `name` (one of `METHODS`) for a root config and a Rad-Net; `seed` seeds its NeRF or sensor."""
-    from evonerf.planners import AnalyticPlanner, RadNetPlanner
+def build_method(name: str, config, net, seed: int, table=None, labels=None) -> Method:
+    """The method `name` (one of `METHODS`) for a root config and a Rad-Net; `seed` seeds its NeRF or sensor.
+
+    `label` plans on the objects of `table` (a `SimTable`) with the label store `labels` (`TopDownLabels`).
+    """
+    from evonerf.planners import AnalyticPlanner, LabelPlanner, RadNetPlanner
 
     if name not in METHODS:
         raise InputError(f"unknown method '{name}'; methods: {', '.join(METHODS)}")
@@ -149,5 +153,12 @@ def build_method(name: str, config, net, seed: int) -> Method:
         perception = RGBDPerception(config, spec, seed)
     else:
         perception = OraclePerception(config, spec)
-    planner = AnalyticPlanner.from_config(config) if name == "analytic" else radnet
+    if name == "analytic":
+        planner = AnalyticPlanner.from_config(config)
+    elif name == "label":
+        if table is None or labels is None:
+            raise InputError("the label method needs the simulated table and a label store")
+        planner = LabelPlanner(labels, table.scene, config.planner.k, config.grasps.min_quality)
+    else:
+        planner = radnet
     return Method(name, perception, planner, radnet)

@@ -13,18 +13,22 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["metrics", "tables_markdown", "bar_chart", "grasp_picture", "CAPTURE_NAMES"]
+__all__ = ["metrics", "tables_markdown", "coverage_markdown", "bar_chart", "grasp_picture", "CAPTURE_NAMES"]
 
 CAPTURE_NAMES = {"early": "early_stop", "full": "full_capture", "none": "no_capture"}
 
 
 def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
     attempts = len(grasps)
+    executed = sum(g["grasp"] is not None for g in grasps)
     objects = sum(r["n_objects"] for r in rounds)
+    covered = sum(r.get("covered", 0) for r in rounds)
     return {
-        "success_rate": sum(g["success"] for g in grasps) / attempts if attempts else None,
+        "success_rate": sum(g["success"] for g in grasps) / executed if executed else None,
         "cleared_rate": sum(r["cleared"] for r in rounds) / objects if objects else None,
-        "grasps": attempts,
+        "coverage": covered / objects if objects else None,
+        "grasps": executed,
+        "no_grasp": attempts - executed,
         "successes": sum(g["success"] for g in grasps),
         "rounds": len(rounds),
         "objects": objects,
@@ -40,7 +44,9 @@ def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
 def metrics(grasps: list[dict], rounds: list[dict]) -> dict:
     """`{method: {success_rate, cleared_rate, grasps, ..., early_stop: {...}, full_capture: {...}}}`.
 
-    success_rate = successful attempts / attempts; cleared_rate = objects removed / objects on the tables;
+    success_rate = successful grasps / executed grasps (an attempt where the planner found none is counted in
+    no_grasp); cleared_rate = objects removed / objects on the tables; coverage = objects with a top-down label
+    of quality >= grasps.min_quality / objects;
     mean_seconds_per_grasp = simulated capture seconds + measured compute seconds, per attempt.
     """
     out: dict = {}
@@ -69,19 +75,21 @@ def tables_markdown(grasps: list[dict], rounds: list[dict], preset: str) -> str:
     columns = _columns(rounds)
     per_kind: dict = defaultdict(lambda: [0, 0])
     for g in grasps:
+        if g["grasp"] is None:
+            continue
         cell = per_kind[(g["object_kind"] or "(no object)", g["method"], g["capture"])]
         cell[0] += g["success"]
         cell[1] += 1
     kinds = sorted({k for k, _, _ in per_kind})
     head = _header(columns)
-    lines = [f"Preset `{preset}`. Table 1 — grasp successes / attempts per object kind.", ""]
+    lines = [f"Preset `{preset}`. Table 1 — grasp successes / grasps executed per object kind.", ""]
     lines += ["| object " + head[0], "|---" + head[1]]
     for kind in kinds:
         cells = [per_kind.get((kind, m, c), [0, 0]) for m, c in columns]
         lines.append(f"| {kind} | " + " | ".join(f"{s}/{n}" for s, n in cells) + " |")
     total = []
     for m, c in columns:
-        ok = [g["success"] for g in grasps if g["method"] == m and g["capture"] == c]
+        ok = [g["success"] for g in grasps if g["method"] == m and g["capture"] == c and g["grasp"] is not None]
         total.append(f"{100 * sum(ok) / len(ok):.0f}%" if ok else "–")
     lines.append("| **average** | " + " | ".join(total) + " |")
     lines += ["", "Table 2 — objects cleared per scene (objects on the table in parentheses).", ""]
@@ -92,7 +100,26 @@ def tables_markdown(grasps: list[dict], rounds: list[dict], preset: str) -> str:
         n = next(r["n_objects"] for r in rounds if r["scene"] == scene)
         cells = [by_key.get((scene, m, c)) for m, c in columns]
         lines.append(f"| {scene} ({n}) | " + " | ".join(str(r["cleared"]) if r else "–" for r in cells) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + [""] + coverage_markdown(rounds)) + "\n"
+
+
+def coverage_markdown(rounds: list[dict]) -> list[str]:
+    """Table 3: objects with at least one top-down label that holds, by kind and by resting pose (each scene once)."""
+    objects = {(r["scene"], o["object_id"]): o for r in rounds for o in r.get("objects", [])}
+    if not objects:
+        return []
+    cells: dict = defaultdict(lambda: [0, 0])
+    for o in objects.values():
+        for key in ((o["kind"], o["resting"]), (o["kind"], "all"), ("all", o["resting"]), ("all", "all")):
+            cells[key][0] += o["covered"]
+            cells[key][1] += 1
+    restings = ["upright", "side", "upside_down", "all"]
+    lines = ["Table 3 — coverage: objects with a collision-free top-down label that holds / objects.", ""]
+    lines += ["| object | " + " | ".join(r.replace("_", " ") for r in restings) + " |", "|---" * 5 + "|"]
+    for kind in sorted({k for k, _ in cells if k != "all"}) + ["all"]:
+        row = [f"{cells[(kind, r)][0]}/{cells[(kind, r)][1]}" if (kind, r) in cells else "–" for r in restings]
+        lines.append(f"| {'**all**' if kind == 'all' else kind} | " + " | ".join(row) + " |")
+    return lines
 
 
 def bar_chart(summary: dict, path: Path) -> None:

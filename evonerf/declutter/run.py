@@ -41,7 +41,7 @@ def plan_rounds(config) -> list[tuple[str, str, int]]:
     rounds = []
     for scene in range(c.n_scenes):
         for method in c.methods:
-            for capture in ("none",) if method == "oracle" else c.captures:
+            for capture in ("none",) if method in ("oracle", "label") else c.captures:
                 rounds.append((method, capture, scene))
     return rounds
 
@@ -100,9 +100,12 @@ def run_declutter(config, net, out: Path, meshes=None, preset: str = "cpu", prog
     done = {(r["method"], r["capture"], r["scene"]) for r in rounds}
     todo = [key for key in planned if key not in done]
     pictures = out / "grasps" if config.declutter.pictures else None
+    from evonerf.planners.label import TopDownLabels
+
+    labels = TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.seed)  # each object labelled once
     bar = tqdm(todo, desc="declutter", unit="round", disable=not progress)
     for method, capture, scene in bar:
-        new_grasps, new_round = run_round(config, net, method, capture, scene, meshes, pictures, bar)
+        new_grasps, new_round = run_round(config, net, method, capture, scene, meshes, pictures, bar, labels)
         _append(out / "grasps.jsonl", new_grasps)
         _append(out / "rounds.jsonl", [new_round])
         grasps += new_grasps

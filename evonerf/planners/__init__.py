@@ -13,6 +13,8 @@ _SOURCES = {
     "Planner": "evonerf.planners.base",
     "AnalyticPlanner": "evonerf.planners.analytic",
     "RadNetPlanner": "evonerf.planners.learned",
+    "LabelPlanner": "evonerf.planners.label",
+    "TopDownLabels": "evonerf.planners.label",
     "AnalyticConfig": "evonerf.planners.config",
     "PlannerConfig": "evonerf.planners.config",
 }

@@ -9,12 +9,11 @@ grasp by three closed-form terms:
 - clearance: how far below the finger tips the ground under the open fingers is;
 - gravity torque: how close the grasp centre is to the height-weighted centroid of the object it holds.
 
-Every object pixel is a candidate centre and `n_angles` closing axes are tried there. For each candidate the
-two flat finger pads are closed in 2.5-D: the profile of the heightmap along the closing axis, taken as the
-highest point across the pad width, is cut at the finger-tip height (local top − finger depth − half a pad);
-the run of material containing the centre gives the contacts. A candidate is kept only if that run is centred
-on it (within a pixel), narrower than the stroke, the open fingers and the palm come down clear of everything,
-and both contacts are antipodal. The best candidates are re-tried at the angle their contact normals give.
+Every object pixel is a candidate location and `n_angles` closing axes are tried there. Each candidate is
+fitted by `radnet.hand.fit_top_down`, the rule Rad-Net and the labels share: the lowest height at which the
+palm and both open fingers clear the heightmap, on the middle of the run of material the pads close on. A
+candidate is kept only if it fits and both run edges are antipodal. The best candidates are re-tried at the
+angle their contact normals give.
 """
 
 from __future__ import annotations
@@ -27,12 +26,12 @@ from scipy import ndimage
 from configs import InputError
 from datasets.grasps import GraspConfig
 from evonerf.planners.config import AnalyticConfig
+from radnet.hand import fit_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
 __all__ = ["AnalyticPlanner"]
 
 _CHUNK = 2048
-_STEP_PX = 0.5
 _MIN_GRADIENT = 1e-5
 
 
@@ -54,21 +53,17 @@ class AnalyticPlanner:
         self.grasps = grasps or GraspConfig()
         self.seed = seed
         self.k = k
-        c, g = self.config, self.grasps.gripper
+        c = self.config
         if k < 1:
             raise InputError(f"planner.k must be at least 1, got {k}")
         if c.n_angles < 1 or c.max_candidates < 1 or c.n_refine < 0:
             raise InputError("planner.analytic: n_angles and max_candidates must be >= 1, n_refine >= 0")
         if not self.grasps.friction_coefficient > 0:
             raise InputError(f"grasps.friction_coefficient must be positive, got {self.grasps.friction_coefficient}")
-        if c.finger_depth_m < 0 or c.table_clearance_m < 0 or c.clearance_m < 0 or c.normal_smoothing_px < 0:
-            raise InputError("planner.analytic: depths, clearances and smoothing must be >= 0")
+        if c.normal_smoothing_px < 0:
+            raise InputError("planner.analytic.normal_smoothing_px must be >= 0")
         if not (c.clearance_scale_m > 0 and c.com_scale_m > 0 and c.max_height_m > 0):
             raise InputError("planner.analytic: clearance_scale_m, com_scale_m and max_height_m must be positive")
-        if not g.max_width_m - c.stroke_margin_m > 0:
-            raise InputError(
-                f"planner.analytic.stroke_margin_m = {c.stroke_margin_m} leaves no stroke of {g.max_width_m} m"
-            )
 
     @classmethod
     def from_config(cls, config) -> "AnalyticPlanner":
@@ -91,7 +86,6 @@ class AnalyticPlanner:
         raw = spec.check(heightmap_m)
         finite = np.isfinite(raw)
         height = np.clip(np.where(finite, raw, 0.0), 0.0, c.max_height_m).astype(np.float64)
-        obstacle = height if c.unknown_is_free else np.where(finite, height, np.inf)
         mask = finite & (height >= c.object_min_height_m)
         if not mask.any():
             return [], np.zeros(0, dtype=np.float32)
@@ -99,7 +93,7 @@ class AnalyticPlanner:
         com = np.asarray(ndimage.center_of_mass(height, labels, np.arange(1, n_labels + 1)), dtype=np.float64)
         smooth = ndimage.gaussian_filter(height, c.normal_smoothing_px) if c.normal_smoothing_px > 0 else height
         grad_v, grad_u = np.gradient(smooth)
-        maps = _Maps(height, obstacle, labels, np.vstack([[np.nan, np.nan], com]), grad_u, grad_v)
+        maps = _Maps(height, labels, np.vstack([[np.nan, np.nan], com]), grad_u, grad_v)
 
         vs, us = np.nonzero(mask)
         n_pixels = len(vs)
@@ -160,60 +154,14 @@ class AnalyticPlanner:
     def _evaluate(
         self, maps: "_Maps", spec: HeightmapSpec, u0: np.ndarray, v0: np.ndarray, theta: np.ndarray
     ) -> dict[str, np.ndarray]:
-        """Close the pads of candidates centred at pixel coordinates (u0, v0) with closing angles theta (N,)."""
-        c, g = self.config, self.grasps.gripper
-        p = spec.metres_per_px
-        n = len(u0)
-        cos, sin = np.cos(theta), np.sin(theta)
-        axis_u, axis_v = cos, -sin  # world (cos, sin) in pixel axes (u along +x, v along −y)
-        side_u, side_v = -sin, -cos  # world (−sin, cos): across the pads
-        open_margin = g.open_margin_m
-        reach = (g.max_width_m / 2 + p + open_margin + g.finger_thickness_m) / p
-        half = math.ceil(reach / _STEP_PX) * _STEP_PX
-        s = np.arange(-half, half + _STEP_PX / 2, _STEP_PX)  # along the axis, pixels; s[j0] = 0
-        j0 = len(s) // 2
-        n_t = max(2, math.ceil(g.finger_width_m / p / _STEP_PX) + 1)
-        t = np.linspace(-g.finger_width_m / 2 / p, g.finger_width_m / 2 / p, n_t)
-
-        U = u0[:, None, None] + s[None, :, None] * axis_u[:, None, None] + t[None, None, :] * side_u[:, None, None]
-        V = v0[:, None, None] + s[None, :, None] * axis_v[:, None, None] + t[None, None, :] * side_v[:, None, None]
-        heights = _lookup(maps.height, U, V)  # (N, J, T)
-        tie = 1e-9 * np.abs(t)[None, None, :]  # ties go to the pad's middle
-        t_best = np.argmax(heights - tie, axis=2)  # (N, J)
-        profile = heights.max(axis=2)
-        obstacles = profile if maps.obstacle is maps.height else _lookup(maps.obstacle, U, V).max(axis=2)
-
-        top = profile[:, j0]
-        z = np.maximum(top - c.finger_depth_m, g.pad_length_m / 2 + c.table_clearance_m)
-        tip = z - g.pad_length_m / 2
-        above = profile >= tip[:, None]
-        j = np.arange(len(s))[None, :]
-        left = np.where(~above & (j <= j0), j, -1).max(axis=1)
-        right = np.where(~above & (j >= j0), j, len(s)).min(axis=1)
-        valid = (left >= 0) & (right < len(s))
-        left_in, right_in = np.clip(left + 1, 0, len(s) - 1), np.clip(right - 1, 0, len(s) - 1)
-        s1 = (s[np.clip(left, 0, None)] + s[left_in]) / 2
-        s2 = (s[right_in] + s[np.clip(right, None, len(s) - 1)]) / 2
-        width = (s2 - s1) * p
-        mid = (s1 + s2) / 2
-        valid &= (width <= g.max_width_m - c.stroke_margin_m) & (np.abs(mid) <= 1.0)
-
-        gap = (np.minimum(width + 2 * open_margin, g.max_width_m) - width) / 2 / p
-        reach_px = gap + g.finger_thickness_m / p
-        fingers = ((s >= (s1 - reach_px)[:, None]) & (s < s1[:, None])) | (
-            (s > s2[:, None]) & (s <= (s2 + reach_px)[:, None])
-        )
-        clearance = np.where(fingers, tip[:, None] - obstacles, np.inf).min(axis=1)
-        valid &= clearance >= c.clearance_m
-
-        rows = np.arange(n)
-        cu = u0 + mid * axis_u
-        cv = v0 + mid * axis_v
+        """Fit candidates at pixel coordinates (u0, v0) with closing angles theta (N,) and score them."""
+        c = self.config
+        fitted = fit_top_down(maps.height, spec, u0, v0, theta, self.grasps.gripper, self.grasps.fit, chunk=_CHUNK)
+        valid = fitted.valid.copy()
+        cos, sin = np.cos(fitted.theta), np.sin(fitted.theta)
         normals = []
-        for s_contact, j_contact in ((s1, left_in), (s2, right_in)):
-            t_contact = t[t_best[rows, j_contact]]
-            pu = u0 + s_contact * axis_u + t_contact * side_u
-            pv = v0 + s_contact * axis_v + t_contact * side_v
+        for jaw in (0, 1):
+            pu, pv = (np.nan_to_num(fitted.contacts_uv[:, jaw, i]) for i in (0, 1))
             gu = ndimage.map_coordinates(maps.grad_u, [pv, pu], order=1, mode="nearest")
             gv = ndimage.map_coordinates(maps.grad_v, [pv, pu], order=1, mode="nearest")
             normals.append(np.stack([gu, -gv], axis=1))  # uphill direction, world (x, y): the inward normal
@@ -231,61 +179,34 @@ class AnalyticPlanner:
         turned = unit_1 - unit_2
         theta_normals = np.arctan2(turned[:, 1], turned[:, 0]) % math.pi
 
+        cu, cv = np.nan_to_num(fitted.u), np.nan_to_num(fitted.v)
         label = maps.labels[
-            _clip_index(np.rint(V[rows, j0, t_best[:, j0]]), maps.labels.shape[0]),
-            _clip_index(np.rint(U[rows, j0, t_best[:, j0]]), maps.labels.shape[1]),
+            _clip_index(np.rint(cv), maps.labels.shape[0]), _clip_index(np.rint(cu), maps.labels.shape[1])
         ]
         com_v, com_u = maps.com[label, 0], maps.com[label, 1]
-        offset = np.hypot(cu - com_u, cv - com_v) * p
+        offset = np.hypot(cu - com_u, cv - com_v) * spec.metres_per_px
         gravity = np.where(label > 0, 1.0 / (1.0 + (np.nan_to_num(offset) / c.com_scale_m) ** 2), 0.0)
         valid &= label > 0
-
-        if valid.any():
-            palm_bottom = tip + g.finger_length_m
-            keep = valid.copy()
-            palm_top = self._palm_max(maps, p, cu[keep], cv[keep], cos[keep], sin[keep])
-            valid[keep] = palm_bottom[keep] - palm_top >= c.clearance_m
-
-        score = np.clip(antipodal, 0.0, 1.0) * np.clip(clearance / c.clearance_scale_m, 0.0, 1.0) * gravity
-        score = np.where(valid, score, 0.0)
+        clearance = np.clip(np.nan_to_num(fitted.finger_clearance) / c.clearance_scale_m, 0.0, 1.0)
+        score = np.where(valid, np.clip(antipodal, 0.0, 1.0) * clearance * gravity, 0.0)
         return {
             "score": score,
             "u": cu,
             "v": cv,
-            "theta": theta % math.pi,
+            "theta": fitted.theta,
             "theta_normals": theta_normals,
-            "z": z,
-            "width": np.where(valid, width, np.nan),
+            "z": fitted.z,
+            "width": np.where(valid, fitted.width, np.nan),
         }
-
-    def _palm_max(
-        self, maps: "_Maps", p: float, cu: np.ndarray, cv: np.ndarray, cos: np.ndarray, sin: np.ndarray
-    ) -> np.ndarray:
-        """(N,) highest obstacle under the palm's footprint, centred at (cu, cv) with its width along the axis."""
-        g = self.grasps.gripper
-        a = np.arange(-g.palm_width_m / 2 / p, g.palm_width_m / 2 / p + 1e-9, _STEP_PX)
-        b = np.arange(-g.palm_thickness_m / 2 / p, g.palm_thickness_m / 2 / p + 1e-9, _STEP_PX)
-        A, B = np.meshgrid(a, b, indexing="ij")
-        A, B = A.ravel()[None], B.ravel()[None]
-        U = cu[:, None] + A * cos[:, None] - B * sin[:, None]
-        V = cv[:, None] - A * sin[:, None] - B * cos[:, None]
-        return _lookup(maps.obstacle, U, V).max(axis=1)
 
 
 class _Maps:
     """Per-heightmap arrays shared by all candidates."""
 
-    def __init__(self, height, obstacle, labels, com, grad_u, grad_v):
-        self.height, self.obstacle, self.labels, self.com = height, obstacle, labels, com
+    def __init__(self, height, labels, com, grad_u, grad_v):
+        self.height, self.labels, self.com = height, labels, com
         self.grad_u, self.grad_v = grad_u, grad_v
 
 
 def _clip_index(x: np.ndarray, size: int) -> np.ndarray:
     return np.clip(x.astype(np.int64), 0, size - 1)
-
-
-def _lookup(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Nearest-pixel values at continuous pixel coordinates; 0 (bare table) outside the image."""
-    ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
-    inside = (ui >= 0) & (ui < image.shape[1]) & (vi >= 0) & (vi < image.shape[0])
-    return np.where(inside, image[np.clip(vi, 0, image.shape[0] - 1), np.clip(ui, 0, image.shape[1] - 1)], 0.0)

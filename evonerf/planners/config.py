@@ -14,8 +14,8 @@ __all__ = ["AnalyticConfig", "PlannerConfig"]
 class AnalyticConfig:
     """The analytic top-down antipodal planner (`evonerf.planners.AnalyticPlanner`).
 
-    The gripper (stroke, finger and palm sizes) and the friction coefficient come from the `grasps` section,
-    so this planner plans for the same hand the labels and the simulator use.
+    The gripper, the friction coefficient and how a grasp is fitted to the heightmap (`grasps.fit`) come from
+    the `grasps` section, so this planner plans for the same hand, by the same rule, as the labels and Rad-Net.
     """
 
     n_angles: int = 16
@@ -26,19 +26,8 @@ class AnalyticConfig:
     (about 0.1 s on one core)"""
     n_refine: int = 64
     """best candidates re-evaluated at the angle of their contact normals — our choice"""
-    finger_depth_m: float = 0.02
-    """the grasp centre (pad centre) sits this far below the local top under the pads, metres — 0.02, as
-    predict.grasp_depth_m"""
-    table_clearance_m: float = 0.002
-    """finger tips stay at least this far above the table, metres — our choice"""
-    clearance_m: float = 0.003
-    """whatever lies under a finger (or the palm) must be at least this far below its lowest point, metres —
-    our choice (about a third of the NeRF heightmap noise on glass)"""
     clearance_scale_m: float = 0.02
     """finger clearance at which the clearance score reaches 1, metres — our choice"""
-    stroke_margin_m: float = 0.0045
-    """contacts must be at least this much closer than the stroke, metres — one heightmap pixel (4.5 mm) of slack
-    for contacts found on a pixel grid, our choice"""
     object_min_height_m: float = 0.005
     """pixels lower than this are table: never grasp centres, metres — 0.005, as predict.object_min_height_m"""
     max_height_m: float = 0.35
@@ -49,9 +38,6 @@ class AnalyticConfig:
     """grasp-centre distance from the object's centroid that halves the gravity-torque score, metres — our choice"""
     nms_radius_m: float = 0.02
     """no two returned grasps have centres closer than this, metres — our choice (4.4 px at 4.5 mm/px)"""
-    unknown_is_free: bool = True
-    """NaN (nothing seen) counts as free table under the fingers, as Rad-Net's fill rule has it; False makes
-    NaN impassable to fingers and palm (it is table for edges either way) — our choice"""
 
 
 @dataclass

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from configs import InputError
+from datasets.grasps import GraspConfig
 from radnet.config import PredictConfig
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 from radnet.inference import predict
@@ -22,12 +23,14 @@ class RadNetPlanner:
         config: NMS, masking and grasp-geometry settings of `radnet.predict` (`PredictConfig()` if None).
         k: number of grasps returned at most.
         export: run the exported copy of the net.
+        grasps: the `grasps` section: the hand and the fitting rule (`GraspConfig()` if None).
     """
 
-    def __init__(self, net: RadNet, config: PredictConfig | None = None, k: int = 5, export: bool = True):
+    def __init__(self, net: RadNet, config: PredictConfig | None = None, k: int = 5, export: bool = True, grasps=None):
         if k < 1:
             raise InputError(f"planner.k must be at least 1, got {k}")
         self.config = config or PredictConfig()
+        self.grasps = grasps or GraspConfig()
         self.k = k
         self.net = net.export() if export and not net.exported else net
         self.net.eval()
@@ -35,13 +38,20 @@ class RadNetPlanner:
     @classmethod
     def from_config(cls, net: RadNet, config) -> "RadNetPlanner":
         """The planner of a root `evonerf.config.Config` (its predict and planner sections)."""
-        return cls(net, config.predict, config.planner.k, config.planner.export_radnet)
+        return cls(net, config.predict, config.planner.k, config.planner.export_radnet, config.grasps)
 
     def plan(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> tuple[list[TopDownGrasp], np.ndarray]:
         """Rad-Net's `k` best grasps of a heightmap (see `Planner.plan`); scores = confidences."""
         heightmap_m = spec.check(heightmap_m)
         grasps = predict(
-            self.net, heightmap_m, spec.metres_per_px, k=self.k, config=self.config, centre_xy=spec.centre_xy
+            self.net,
+            heightmap_m,
+            spec.metres_per_px,
+            k=self.k,
+            config=self.config,
+            centre_xy=spec.centre_xy,
+            gripper=self.grasps.gripper,
+            fit=self.grasps.fit,
         )
         grasps.sort(key=lambda g: -g.confidence)
         return grasps, np.array([g.confidence for g in grasps], dtype=np.float32)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from configs import InputError
+from datasets.grasps import GraspConfig
 from datasets.heightmap import gt_heightmap
 from datasets.objects import make_glassware
 from datasets.scene import Scene, SceneObject
@@ -40,7 +41,12 @@ def test_grasps_across_the_short_side_of_a_rotated_block():
     assert _angle_error(best.theta, BLOCK["yaw"] + math.pi / 2) < math.radians(12)
     assert math.hypot(best.x - BLOCK["cx"], best.y - BLOCK["cy"]) < 0.01
     assert abs(best.width - BLOCK["width"]) < 0.006
-    assert best.z == pytest.approx(BLOCK["height"] - AnalyticConfig().finger_depth_m, abs=1e-6)
+    g, fit = GraspConfig().gripper, GraspConfig().fit
+    levels = math.ceil(
+        (BLOCK["height"] - g.finger_length_m + fit.clearance_m - fit.table_clearance_m) / fit.level_step_m
+    )
+    lowest_tip = fit.table_clearance_m + levels * fit.level_step_m  # the palm just clears the block's top
+    assert best.z == pytest.approx(lowest_tip + g.pad_length_m / 2, abs=1e-9)
     assert 0 <= best.theta < math.pi
     assert np.all(np.diff(scores) <= 0) and np.all((scores > 0) & (scores <= 1))
     assert [g.confidence for g in grasps] == pytest.approx(scores.tolist())
@@ -86,11 +92,10 @@ def test_nan_holes_like_nerf_depth():
     assert math.hypot(grasps[0].x - BLOCK["cx"], grasps[0].y - BLOCK["cy"]) < 0.015
 
 
-def test_unseen_ground_blocks_the_fingers_only_when_asked():
+def test_unseen_ground_is_free_table_as_radnet_reads_it():
     heightmap, inside = _block(**BLOCK)
     heightmap[~inside] = np.nan  # nothing but the block was seen
     assert AnalyticPlanner().plan(heightmap, SPEC)[0]
-    assert AnalyticPlanner(AnalyticConfig(unknown_is_free=False)).plan(heightmap, SPEC)[0] == []
 
 
 def test_pinches_the_rim_of_a_tumbler_too_wide_for_the_stroke():
@@ -107,7 +112,8 @@ def test_pinches_the_rim_of_a_tumbler_too_wide_for_the_stroke():
         assert abs(radius - rim_r) < 0.006 and g.width < 0.02
         radial = math.atan2(g.y + 0.02, g.x - 0.01)
         assert _angle_error(g.theta, radial) < math.radians(15)
-        assert g.z == pytest.approx(mesh.bounds[1, 2] - 0.02, abs=0.006)
+        top, gripper = mesh.bounds[1, 2], GraspConfig().gripper
+        assert top - gripper.finger_length_m + gripper.pad_length_m / 2 < g.z < top  # palm clear, pads on the rim
 
 
 def test_deterministic_with_subsampling():
@@ -128,8 +134,8 @@ def test_bad_inputs_are_clear_errors():
         AnalyticPlanner().plan(np.zeros((10, 10), np.float32), SPEC)
     with pytest.raises(InputError, match="k must be"):
         AnalyticPlanner(k=0)
-    with pytest.raises(InputError, match="stroke_margin_m"):
-        AnalyticPlanner(AnalyticConfig(stroke_margin_m=0.06))
+    with pytest.raises(InputError, match="n_angles"):
+        AnalyticPlanner(AnalyticConfig(n_angles=0))
 
 
 def test_radnet_planner_smoke():

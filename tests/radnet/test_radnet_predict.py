@@ -53,8 +53,9 @@ def test_predict_returns_world_grasps_on_objects_only(net):
         assert 20 <= round(u) < 24 and 8 <= round(v) < 12  # only object pixels
         assert 0.0 <= g.confidence <= 1.0
         assert 0.0 <= g.theta < math.pi
-        assert g.z == pytest.approx(0.08 - 0.02)
-        assert g.width == pytest.approx(0.05)  # the 50 mm stroke of the project's gripper
+        # fitted by radnet.hand: the palm (40 mm fingers, 3 mm clearance) just clears the 8 cm block, pads 10 mm up
+        assert g.z == pytest.approx(0.044 + 0.01)
+        assert 0.035 <= g.width <= 0.044  # the 4 cm block (at most the stroke less two clearances)
     assert [g.confidence for g in grasps] == sorted((g.confidence for g in grasps), reverse=True)
     assert radnet.predict(net, np.full((32, 32), np.nan, dtype=np.float32), 0.01) == []
 
@@ -64,9 +65,3 @@ def test_predict_errors(net):
         radnet.predict(net, np.zeros((32, 16), dtype=np.float32), 0.01)
     with pytest.raises(InputError, match="multiple of 2"):
         radnet.predict(net, np.zeros((31, 31), dtype=np.float32), 0.01)
-
-
-def test_grasp_defaults_fit_the_gripper():
-    config = radnet.PredictConfig()
-    assert config.gripper_width_m <= 0.05  # datasets.gripper.GripperConfig.max_width_m (radnet must not import it)
-    assert config.min_grasp_z_m >= 0.02 / 2  # half the 20 mm finger pad: fingertips stay off the table
