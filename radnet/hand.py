@@ -66,7 +66,8 @@ class FitConfig:
 
     clearance_m: float = 0.003
     """whatever lies under an open finger or the palm must be at least this far below it, and the open jaws
-    this far from the contacts, metres — our choice (about a third of the NeRF heightmap noise on glass)"""
+    this far (plus half a pixel) from the contacts, metres — our choice (about a third of the NeRF heightmap
+    noise on glass)"""
     table_clearance_m: float = 0.002
     """finger tips stay at least this far above the table, metres — our choice"""
     level_step_m: float = 0.002
@@ -203,7 +204,8 @@ def _fit(height, p, u0, v0, theta, g: GripperConfig, c: FitConfig) -> dict[str, 
     s1 = s[np.clip(left + 1, 0, len(s) - 1)] - _STEP_PX / 2  # run edges, half a sample out
     s2 = s[np.clip(right - 1, 0, len(s) - 1)] + _STEP_PX / 2
     width = (s2 - s1) * p
-    ok &= width <= g.max_width_m - 2 * c.clearance_m + _EPS_M
+    # a run's edges are known to half a pixel: the open jaws stay that much more than the clearance from them
+    ok &= width <= g.max_width_m - 2 * (c.clearance_m + p / 2) + _EPS_M
     opening = np.minimum(width + 2 * g.open_margin_m, g.max_width_m)
     gap = (opening - width) / 2 / p
     # Under the open fingers everything is clearance below the tips; between them and the run nothing reaches the tips.

@@ -60,10 +60,10 @@ def net():
 
 
 def _box() -> trimesh.Trimesh:
-    return trimesh.creation.box(extents=(0.04, 0.04, 0.08)).apply_translation((0.0, 0.0, 0.04))
+    return trimesh.creation.box(extents=(0.02, 0.02, 0.08)).apply_translation((0.0, 0.0, 0.04))
 
 
-def _analytic_oracle(name, config, net, seed):
+def _analytic_oracle(name, config, net, seed, table=None, labels=None):
     """Ground-truth heights and the analytic planner: real parts that lift boxes, so rounds have successes."""
     method = build_method("oracle", config, net, seed)
     spec = HeightmapSpec.from_config(config.heightmap)
@@ -81,8 +81,10 @@ def _check_adds_up(grasps, rounds, summary):
     for method, m in summary.items():
         mg = [g for g in grasps if g["method"] == method]
         mr = [r for r in rounds if r["method"] == method]
-        assert m["grasps"] == len(mg)
-        assert m["success_rate"] == pytest.approx(sum(g["success"] for g in mg) / len(mg))
+        executed = [g for g in mg if g["grasp"] is not None]
+        assert m["grasps"] + m["no_grasp"] == len(mg) and m["grasps"] == len(executed)
+        assert m["success_rate"] == pytest.approx(sum(g["success"] for g in executed) / len(executed))
+        assert m["coverage"] == pytest.approx(sum(r["covered"] for r in mr) / sum(r["n_objects"] for r in mr))
         assert m["cleared_rate"] == pytest.approx(sum(r["cleared"] for r in mr) / sum(r["n_objects"] for r in mr))
 
 
@@ -95,6 +97,7 @@ def test_boxes_are_cleared_and_the_records_add_up(tmp_path, net, monkeypatch):
     assert all(g["object_kind"] == "box" for g in grasps)
     _check_adds_up(grasps, rounds, summary)
     assert json.loads((tmp_path / "metrics.json").read_text())["oracle"]["no_capture"]["grasps"] == len(grasps)
+    assert [o["covered"] for o in rounds[0]["objects"]] == [True, True]  # each box has a label that holds
     assert "| box |" in (tmp_path / "summary.md").read_text()
 
 

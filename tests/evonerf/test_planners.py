@@ -15,7 +15,7 @@ from evonerf.planners import AnalyticConfig, AnalyticPlanner, Planner, RadNetPla
 from radnet.heightmap import HeightmapSpec
 
 SPEC = HeightmapSpec(64, 0.0045, (0.01, -0.02))
-BLOCK = dict(cx=0.03, cy=-0.03, length=0.10, width=0.04, yaw=math.radians(30), height=0.05)
+BLOCK = dict(cx=0.03, cy=-0.03, length=0.10, width=0.03, yaw=math.radians(30), height=0.05)
 
 
 def _block(cx, cy, length, width, yaw, height, spec=SPEC):
@@ -146,7 +146,7 @@ def test_radnet_planner_smoke():
     planner = RadNetPlanner.from_config(net, config)
     assert isinstance(planner, Planner) and planner.net.exported
     spec = HeightmapSpec(64, 0.0045, (0.1, -0.05))
-    heightmap, _ = _block(0.12, -0.04, 0.1, 0.04, 0.5, 0.06, spec)
+    heightmap, _ = _block(0.12, -0.04, 0.025, 0.025, 0.5, 0.06, spec)  # the hand fits it at any angle
     heightmap[:4] = np.nan
     grasps, scores = planner.plan(heightmap, spec)
     assert 1 <= len(grasps) <= config.planner.k
