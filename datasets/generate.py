@@ -100,7 +100,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
     from datasets.labels import label_scene
     from datasets.objects import load_objects_dir
     from datasets.render import sample_look
-    from datasets.scene import compose_scene
+    from datasets.scene import compose_scene, resting_side
     from evonerf.config import Config
     from radnet.heightmap import HeightmapSpec
 
@@ -126,7 +126,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
             look = sample_look(scene, config.render, compose_rng)
         spec = HeightmapSpec.from_config(config.heightmap)
         with _timed(seconds, "labels"):
-            grasps, quality = label_scene(scene, np.random.default_rng(label_seq), config.grasps, spec)
+            grasps, quality, label_objects = label_scene(scene, np.random.default_rng(label_seq), config.grasps, spec)
         arrays: dict[str, np.ndarray] = {}
         if config.dataset.depth_source == "nerf":
             trajectory = dataclasses.replace(config.trajectory, n_views=config.dataset.n_views)
@@ -140,7 +140,9 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
             arrays["preview_rgb"] = np.stack([np.rint(views[i].rgb * 255).astype(np.uint8) for i in picks])
         with _timed(seconds, "write"):  # the ground-truth heightmap, then the record
             arrays["heightmap_gt"] = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
-            arrays.update(grasps=grasps.astype(np.float32), quality=quality.astype(np.float32))
+            arrays.update(
+                grasps=grasps.astype(np.float32), quality=quality.astype(np.float32), object_ids=label_objects
+            )
             meta = {
                 "seed": seed,
                 "metres_per_px": spec.metres_per_px,
@@ -168,6 +170,14 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
             status="ok",
             n_objects=len(scene.objects),
             kinds=[o.kind for o in scene.objects],
+            objects=[
+                {
+                    "kind": o.kind,
+                    "resting": resting_side(o.T_world_obj),
+                    "covered": bool(np.any(quality[label_objects == o.object_id] >= config.grasps.min_quality)),
+                }
+                for o in scene.objects
+            ],
             n_grasps=int(len(quality)),
             mean_quality=round(float(quality.mean()), 4) if len(quality) else 0.0,
         )
@@ -221,6 +231,22 @@ def _statistics(entries: dict[str, dict]) -> dict:
             "grasps_per_scene": round(float(np.mean([e["n_grasps"] for e in ok])), 2) if ok else 0.0,
             "mean_quality": round(float(np.mean([e["mean_quality"] for e in ok])), 4) if ok else 0.0,
             "objects_per_scene": round(float(np.mean([e["n_objects"] for e in ok])), 3) if ok else 0.0,
+        },
+        "coverage": _coverage([o for e in ok for o in e.get("objects", [])]),
+    }
+
+
+def _coverage(objects: list[dict]) -> dict:
+    """Objects with a top-down label that holds / objects, by kind and by resting pose."""
+
+    def share(group: list[dict]) -> dict:
+        return {"covered": sum(o["covered"] for o in group), "objects": len(group)}
+
+    return {
+        "all": share(objects),
+        "by_kind": {k: share([o for o in objects if o["kind"] == k]) for k in sorted({o["kind"] for o in objects})},
+        "by_resting": {
+            r: share([o for o in objects if o["resting"] == r]) for r in sorted({o["resting"] for o in objects})
         },
     }
 

@@ -371,7 +371,8 @@ def sample_top_down(
     fingers and the open hand clears the object and the table along its vertical approach.
 
     Returns:
-        GraspBatch in the object frame, approach = the table's −z, width = the distance between the contacts.
+        GraspBatch in the object frame, approach = the table's −z, centre the contacts' midpoint at the fitted
+        height, width the distance between the contacts.
     """
     check_mesh(mesh)
     check_config(config)
@@ -403,12 +404,15 @@ def sample_top_down(
         approaches = np.tile([0.0, 0.0, -1.0], (len(x), 1))
         contacts = close_jaws(placed, centers, axes, approaches, fitted["opening"], g)
         ok = contacts.valid & (contacts.widths >= g.min_width_m)
-        batch = GraspBatch(centers, axes, approaches, np.where(ok, contacts.widths, 0.0))
-        T_table_grasp = batch.T_obj_grasp()
+        T_table_grasp = GraspBatch(centers, axes, approaches, fitted["opening"]).T_obj_grasp()
         ok &= ~gripper.below_table(T_table_grasp, fitted["opening"], g.approach_distance_m)
         idx = np.nonzero(ok)[0]
         hit = gripper.collides(T_table_grasp[idx], fitted["opening"][idx], self_fcl, self_bounds, g.approach_distance_m)
         ok[idx[hit]] = False
+        # The label is where the fingers stop on the mesh: its centre the contacts' midpoint, its width theirs (the
+        # hand, re-fitted there, opens as fitted; the object slides between the fingers until both touch).
+        shift = np.where(ok, (contacts.travel[:, 0] - contacts.travel[:, 1]) / 2, 0.0)
+        batch = GraspBatch(centers + axes * shift[:, None], axes, approaches, np.where(ok, contacts.widths, 0.0))
         found.append(batch[ok])
         total += int(ok.sum())
     return GraspBatch.concatenate(found)[:n].transformed(np.linalg.inv(T))

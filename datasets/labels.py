@@ -251,8 +251,10 @@ def label_scene(
     config: GraspConfig,
     spec: HeightmapSpec,
     grasps_per_pose: int | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rad-Net labels of a scene in one call: label the pose each object rests on, filter, project.
+
+    The labels are vertical grasps fitted to the heightmap as every planner fits them (`sample_top_down`).
 
     Args:
         scene: the composed scene (each object's `stable_pose` indexes `stable_poses(mesh, n)`).
@@ -262,7 +264,8 @@ def label_scene(
         grasps_per_pose: overrides `config.n_grasps_per_pose`.
 
     Returns:
-        labels: (K, 5) float32 `u_px, v_px, theta_rad, z_m, width_m`; quality: (K,) float32.
+        labels: (K, 5) float32 `u_px, v_px, theta_rad, z_m, width_m`; quality: (K,) float32;
+        object_ids: (K,) int32, the scene object each label takes.
     """
     if grasps_per_pose is not None:
         config = dataclasses.replace(config, n_grasps_per_pose=int(grasps_per_pose))
@@ -270,4 +273,8 @@ def label_scene(
         label_object(o.mesh, rng, config, pose_indices=[o.stable_pose], top_down_metres_per_px=spec.metres_per_px)
         for o in scene.objects
     ]
-    return project_top_down(scene_grasps(scene, object_labels, config, top_down=True), spec)
+    found = scene_grasps(scene, object_labels, config, top_down=True)
+    labels, quality = project_top_down(found, spec)
+    u, v = spec.world_to_pixel(found.grasps.centers[:, 0], found.grasps.centers[:, 1])
+    inside = (u >= -0.5) & (u < spec.size_px - 0.5) & (v >= -0.5) & (v < spec.size_px - 0.5)
+    return labels, quality, found.object_ids[inside].astype(np.int32)

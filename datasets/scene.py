@@ -23,6 +23,7 @@ __all__ = [
     "SceneObject",
     "Scene",
     "stable_poses",
+    "resting_side",
     "compose_scene",
     "draw_object",
     "fcl_object",
@@ -115,6 +116,12 @@ class Scene:
             for r in data["objects"]
         ]
         return cls(objects, data.get("seed"))
+
+
+def resting_side(T_world_obj: np.ndarray) -> str:
+    """ "upright", "side" or "upside_down": where the object frame's +z (a glass's mouth) points, within 30°."""
+    up = float(np.asarray(T_world_obj)[2, 2])
+    return "upright" if up > math.cos(math.pi / 6) else "upside_down" if up < -math.cos(math.pi / 6) else "side"
 
 
 def stable_poses(mesh: trimesh.Trimesh, n: int = 10) -> tuple[np.ndarray, np.ndarray]:

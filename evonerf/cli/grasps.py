@@ -93,6 +93,7 @@ def _picture(path: Path, mesh, labels) -> None:
 def run(args: argparse.Namespace, config: Config) -> None:
     from datasets.labels import label_object
     from datasets.objects import load_mesh, make_glassware
+    from datasets.scene import resting_side, stable_poses
 
     rng = np.random.default_rng(config.seed)
     if args.mesh is not None:
@@ -104,6 +105,20 @@ def run(args: argparse.Namespace, config: Config) -> None:
     start = time.perf_counter()
     labels = label_object(mesh, rng, config.grasps, progress=not args.no_progress)
     seconds = time.perf_counter() - start
+    # Coverage: which stable poses have a vertical grasp, labelled as the planners execute it, that holds.
+    top = label_object(mesh, rng, config.grasps, top_down_metres_per_px=config.heightmap.metres_per_px)
+    top_by_pose = {p.pose_index: p.quality for p in top.poses}
+    transforms, probabilities = stable_poses(mesh, config.grasps.n_stable_poses)
+    top_down = [
+        {
+            "pose_index": i,
+            "probability": round(float(probabilities[i]), 4),
+            "resting": resting_side(T),
+            "n_grasps": int(len(top_by_pose.get(i, []))),
+            "n_holding": int(np.sum(top_by_pose.get(i, np.zeros(0)) >= config.grasps.min_quality)),
+        }
+        for i, T in enumerate(transforms)
+    ]
     arrays = labels.arrays()
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
@@ -126,11 +141,28 @@ def run(args: argparse.Namespace, config: Config) -> None:
             }
             for p in labels.poses
         ],
+        "top_down": {
+            "poses_covered": sum(p["n_holding"] > 0 for p in top_down),
+            "poses": len(top_down),
+            "probability_covered": round(sum(p["probability"] for p in top_down if p["n_holding"] > 0), 4),
+            "by_pose": top_down,
+        },
     }
     configs.atomic_write(args.out / "metrics.json", json.dumps(metrics, indent=1))
     _picture(args.out / "grasps.png", mesh, labels)
     print(
         f"{name}: {metrics['n_grasps']} grasps on {metrics['n_poses_labelled']} stable poses in {seconds:.1f} s, "
         f"mean quality {metrics['mean_quality']:.3f}"
+    )
+    covered = metrics["top_down"]
+    sides = ", ".join(
+        f"{side.replace('_', ' ')} {sum(p['n_holding'] > 0 for p in top_down if p['resting'] == side)}/"
+        f"{sum(p['resting'] == side for p in top_down)}"
+        for side in ("upright", "side", "upside_down")
+    )
+    print(
+        f"  top-down: {covered['poses_covered']} of {covered['poses']} stable poses have a vertical grasp that holds "
+        f"(quality >= {config.grasps.min_quality}; {sides}), {covered['probability_covered']:.0%} of the resting "
+        "probability"
     )
     print(f"  {args.out / 'grasps.npz'}, {args.out / 'grasps.png'}")

@@ -107,7 +107,8 @@ def run_round(
         progress: a tqdm bar to post the round's state to, or None.
         labels: the `TopDownLabels` store for coverage and the `label` method; None makes one for this round.
     """
-    from evonerf.planners.label import TopDownLabels, coverage, resting_side
+    from datasets.scene import resting_side
+    from evonerf.planners.label import TopDownLabels, coverage
 
     c = config.declutter
     key = {"method": method_name, "capture": capture, "scene": scene}

@@ -23,18 +23,12 @@ from datasets.scene import Scene, SceneObject, stable_poses
 from radnet.hand import fit_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
-__all__ = ["LabelPlanner", "TopDownLabels", "coverage", "resting_side"]
+__all__ = ["LabelPlanner", "TopDownLabels", "coverage"]
 
 _POSE_TOLERANCE_RAD = 0.05
 """an object rests on a stable pose when their up directions agree within this (settling tilts them)"""
 _FIT_TOLERANCE_M = 0.004
 """a label is executed only if its fit on the table's heightmap puts the pads within this of its label"""
-
-
-def resting_side(T_world_obj: np.ndarray) -> str:
-    """ "upright", "side" or "upside_down": where the object frame's +z (a glass's mouth) points."""
-    up = float(np.asarray(T_world_obj)[2, 2])
-    return "upright" if up > math.cos(math.pi / 6) else "upside_down" if up < -math.cos(math.pi / 6) else "side"
 
 
 @dataclass

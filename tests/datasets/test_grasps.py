@@ -212,9 +212,10 @@ def test_label_scene_gives_reproducible_top_down_labels_on_the_grid():
         objects.append(SceneObject(object_id, kind, mesh, T_world_obj, upright))
     scene = Scene(objects)
     spec = HeightmapSpec(128, 0.0045)
-    labels, quality = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
-    again, quality_again = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
+    labels, quality, object_ids = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
+    again, quality_again, _ = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
     assert np.array_equal(labels, again) and np.array_equal(quality, quality_again)
+    assert object_ids.shape == quality.shape and set(object_ids.tolist()) <= {1, 2}
     assert labels.dtype == np.float32 and labels.shape == (len(quality), 5) and len(quality) > 0
     assert np.all((labels[:, :2] >= -0.5) & (labels[:, :2] < 127.5))
     assert np.all((labels[:, 2] >= 0) & (labels[:, 2] < math.pi))

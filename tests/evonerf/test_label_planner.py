@@ -1,4 +1,4 @@
-"""The labels and the simulator agree: a top-down label, fitted as every planner fits, holds a glass through the lift."""
+"""The labels and the simulator agree: a top-down label, fitted as every planner fits, holds a glass when lifted."""
 
 import dataclasses
 
@@ -8,9 +8,9 @@ import pytest
 from datasets.grasps import GraspConfig
 from datasets.heightmap import gt_heightmap
 from datasets.objects import make_glassware
-from datasets.scene import Scene, SceneObject, stable_poses
+from datasets.scene import Scene, SceneObject, resting_side, stable_poses
 from evonerf.planners import LabelPlanner, Planner, TopDownLabels
-from evonerf.planners.label import coverage, resting_side
+from evonerf.planners.label import coverage
 from evonerf.sim import SimConfig, World
 from radnet.heightmap import HeightmapSpec
 
