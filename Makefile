@@ -21,7 +21,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 install: $(VENV)/.installed
 
 demo: install
-	$(BIN)/evonerf declutter --methods evonerf,oracle --captures early --scenes 1 --objects 3 --seed 0 --out $(DEMO_OUT)
+	$(BIN)/evonerf declutter --methods evonerf,oracle,label --captures early --scenes 1 --objects 3 --seed 0 --out $(DEMO_OUT)
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -23,7 +23,8 @@ class SimGripperConfig:
     finger_mass_kg: float = 0.02
     """mass of each finger, kg — 20 g, our estimate"""
     finger_force_n: float = 20.0
-    """force limit of each finger's position controller, newtons — 20 N, the YuMi smart gripper's grip force"""
+    """squeeze of each finger once both touch the object (an applied joint force; the closing before it is
+    speed-limited), newtons — 20 N, the YuMi smart gripper's grip force"""
     finger_speed_m_s: float = 0.025
     """largest finger speed, m/s — 25 mm/s, the YuMi smart gripper's maximum speed"""
     finger_friction: float = 1.0

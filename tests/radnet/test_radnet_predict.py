@@ -43,19 +43,19 @@ def test_extract_patches_centres_and_pads():
 
 def test_predict_returns_world_grasps_on_objects_only(net):
     h = np.zeros((32, 32), dtype=np.float32)
-    h[8:12, 20:24] = 0.08  # one block; everything else is table or unseen
+    h[8:10, 20:22] = 0.08  # one 2 cm block, narrow enough for the hand at any angle; the rest table or unseen
     h[0:4, 0:4] = np.nan
     grasps = radnet.predict(net, h, 0.01, k=4, config=PredictConfig(nms_radius_px=1), centre_xy=(0.5, -0.25))
     assert 1 <= len(grasps) <= 4
     for g in grasps:
         u = (g.x - 0.5) / 0.01 + 16 - 0.5
         v = -(g.y + 0.25) / 0.01 + 16 - 0.5
-        assert 20 <= round(u) < 24 and 8 <= round(v) < 12  # only object pixels
+        assert 20 <= round(u) < 22 and 8 <= round(v) < 10  # only object pixels
         assert 0.0 <= g.confidence <= 1.0
         assert 0.0 <= g.theta < math.pi
         # fitted by radnet.hand: the palm (40 mm fingers, 3 mm clearance) just clears the 8 cm block, pads 10 mm up
         assert g.z == pytest.approx(0.044 + 0.01)
-        assert 0.035 <= g.width <= 0.044  # the 4 cm block (at most the stroke less two clearances)
+        assert 0.015 <= g.width <= 0.03  # across the 2 cm block, a pixel either way
     assert [g.confidence for g in grasps] == sorted((g.confidence for g in grasps), reverse=True)
     assert radnet.predict(net, np.full((32, 32), np.nan, dtype=np.float32), 0.01) == []
 
