@@ -19,3 +19,5 @@ sim:
     finger_mass_kg: 0.015         # estimate
     finger_force_n: 70.0          # datasheet: 70 N continuous
     finger_speed_m_s: 0.05        # datasheet: 0.1 m/s closing speed of the two fingers together
+  solver_iterations: 200          # 70 N squeezes need them: at pybullet's 50 the fingers sink 2 mm into a 5.7 mm
+                                  # square-bowl rim and it slips (2 of 23 label grasps, seed 1); at 200 it holds

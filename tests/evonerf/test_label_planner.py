@@ -5,22 +5,30 @@ import dataclasses
 import numpy as np
 import pytest
 
+import configs
 from datasets.grasps import GraspConfig
 from datasets.heightmap import gt_heightmap
 from datasets.objects import make_glassware
 from datasets.scene import Scene, SceneObject, resting_side, stable_poses
+from evonerf.config import Config
 from evonerf.planners import LabelPlanner, Planner, TopDownLabels
 from evonerf.planners.label import coverage
-from evonerf.sim import SimConfig, World
+from evonerf.sim import World
 from radnet.heightmap import HeightmapSpec
 
 SPEC = HeightmapSpec(64, 0.0045)
-CONFIG = GraspConfig(n_grasps_per_pose=80)
 
 
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory) -> SimConfig:
-    return SimConfig(cache_dir=str(tmp_path_factory.mktemp("vhacd")))
+@pytest.fixture(scope="module", params=["yumi", "panda"])
+def hand(request, tmp_path_factory) -> Config:
+    """The root config of each hand preset: the default YuMi-like one and `--config panda`."""
+    data = configs.load_preset("cpu")
+    if request.param == "panda":
+        data = configs.merge(data, configs.load_preset("panda"))
+    config = configs.from_dict(Config, data)
+    config.grasps.n_grasps_per_pose = 80
+    config.sim.cache_dir = str(tmp_path_factory.mktemp("vhacd"))
+    return config
 
 
 @pytest.fixture(scope="module")
@@ -34,25 +42,26 @@ def tumbler_scene() -> Scene:
 
 
 @pytest.fixture(scope="module")
-def best_grasp(tumbler_scene):
-    store = TopDownLabels(CONFIG, SPEC.metres_per_px, seed=0)
+def best_grasp(hand, tumbler_scene):
+    store = TopDownLabels(hand.grasps, SPEC.metres_per_px, seed=0)
     planner = LabelPlanner(store, lambda: tumbler_scene, k=3)
     assert isinstance(planner, Planner)
     grasps, scores = planner.plan(gt_heightmap(tumbler_scene, SPEC), SPEC)
-    assert grasps and np.all(scores >= CONFIG.min_quality) and np.all(np.diff(scores) <= 0)
-    assert coverage(store, tumbler_scene, CONFIG.min_quality) == {1: True}
+    assert grasps and np.all(scores >= hand.grasps.min_quality) and np.all(np.diff(scores) <= 0)
+    assert coverage(store, tumbler_scene, hand.grasps.min_quality) == {1: True}
+    assert all(g.width <= hand.grasps.gripper.max_width_m for g in grasps)
     return grasps[0]
 
 
-def test_the_best_label_lifts_the_tumbler(sim, tumbler_scene, best_grasp):
-    with World.from_scene(tumbler_scene, sim, CONFIG.gripper) as world:
+def test_the_best_label_lifts_the_tumbler(hand, tumbler_scene, best_grasp):
+    with World.from_scene(tumbler_scene, hand.sim, hand.grasps.gripper) as world:
         outcome = world.execute_grasp(best_grasp)
     assert outcome.success, outcome
 
 
-def test_the_same_label_drops_it_when_the_hand_squeezes_less_than_the_labels_assume(sim, tumbler_scene, best_grasp):
-    weak = dataclasses.replace(sim, gripper=dataclasses.replace(sim.gripper, finger_force_n=0.2))
-    with World.from_scene(tumbler_scene, weak, CONFIG.gripper) as world:
+def test_the_same_label_drops_it_when_the_hand_squeezes_less_than_the_labels_assume(hand, tumbler_scene, best_grasp):
+    weak = dataclasses.replace(hand.sim, gripper=dataclasses.replace(hand.sim.gripper, finger_force_n=0.2))
+    with World.from_scene(tumbler_scene, weak, hand.grasps.gripper) as world:
         outcome = world.execute_grasp(best_grasp)
     assert not outcome.success and outcome.reason == "not_lifted"
 
@@ -63,6 +72,7 @@ def test_an_upside_down_tumbler_has_no_top_down_label(tumbler_scene):
     flipped[2, 3] -= (obj.mesh.vertices @ flipped[:3, :3].T + flipped[:3, 3])[:, 2].min()
     scene = Scene([dataclasses.replace(obj, T_world_obj=flipped)])
     assert resting_side(flipped) == "upside_down"
-    store = TopDownLabels(CONFIG, SPEC.metres_per_px, seed=0)
-    assert coverage(store, scene, CONFIG.min_quality) == {1: False}
+    config = GraspConfig(n_grasps_per_pose=80)
+    store = TopDownLabels(config, SPEC.metres_per_px, seed=0)
+    assert coverage(store, scene, config.min_quality) == {1: False}
     assert LabelPlanner(store, lambda: scene).plan(gt_heightmap(scene, SPEC), SPEC)[0] == []
