@@ -5,6 +5,8 @@ trajectory: a frame arrives every `frame_interval_s` of simulated time and the N
 `frame_interval_s / nerf_step_s` steps before the next; every `early_stop_every` frames Rad-Net reads the
 0.9-transmittance heightmap and, in early mode, capture stops once it is confident enough. Then the method's
 planner grasps, the simulator executes, and the regions where the table changed are reset in the evolving NeRF.
+Each round records which objects have a top-down label that holds (coverage), so a failure on an object no grasp
+can take is told apart from a planner's.
 """
 
 from __future__ import annotations
@@ -18,11 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from configs import InputError
+from datasets.scene import resting_side
 from datasets.trajectory import capture_poses, intrinsics, perturb_pose
 from evonerf.camera import Camera
 from evonerf.declutter.methods import build_method
 from evonerf.declutter.table import SimTable
 from evonerf.nerf.evolve import removal_box
+from evonerf.planners.label import TopDownLabels, coverage
 from radnet.heightmap import HeightmapSpec
 
 __all__ = ["run_round", "scene_seed", "steps_per_frame", "reset_boxes", "pick_grasp"]
@@ -107,9 +111,6 @@ def run_round(
         progress: a tqdm bar to post the round's state to, or None.
         labels: the `TopDownLabels` store for coverage and the `label` method; None makes one for this round.
     """
-    from datasets.scene import resting_side
-    from evonerf.planners.label import TopDownLabels, coverage
-
     c = config.declutter
     key = {"method": method_name, "capture": capture, "scene": scene}
     spec = HeightmapSpec.from_config(config.heightmap)

@@ -105,15 +105,15 @@ class LabelPlanner:
         found = self.store.scene_grasps(self.scene())
         order = np.argsort(-found.quality, kind="stable")
         order = order[found.quality[order] >= self.min_quality]
-        g = found.grasps[order]
-        u, v = spec.world_to_pixel(g.centers[:, 0], g.centers[:, 1])
-        theta = np.arctan2(g.axes[:, 1], g.axes[:, 0])
+        labels = found.grasps[order]
+        u, v = spec.world_to_pixel(labels.centers[:, 0], labels.centers[:, 1])
+        theta = np.arctan2(labels.axes[:, 1], labels.axes[:, 0])
         fitted = fit_top_down(spec.check(heightmap_m), spec, u, v, theta, config.gripper, config.fit)
-        keep = fitted.valid & (np.abs(fitted.z - g.centers[:, 2]) <= _FIT_TOLERANCE_M)
+        keep = fitted.valid & (np.abs(fitted.z - labels.centers[:, 2]) <= _FIT_TOLERANCE_M)
         x, y = spec.pixel_to_world(fitted.u, fitted.v)
-        grasps = []
+        grasps: list[TopDownGrasp] = []
         for i in np.nonzero(keep)[0]:
-            if any(math.hypot(x[i] - g.x, y[i] - g.y) < self.nms_radius_m for g in grasps):
+            if any(math.hypot(x[i] - chosen.x, y[i] - chosen.y) < self.nms_radius_m for chosen in grasps):
                 continue
             grasps.append(
                 TopDownGrasp(
