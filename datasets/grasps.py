@@ -340,7 +340,8 @@ def sample_antipodal(
         # Tilted or curved pads touch first at their edges: the label is the midpoint and the opening
         # of the pads where they stop, not of the sampled contact pair.
         ok = contacts.valid & (contacts.widths >= config.gripper.min_width_m)
-        shift = np.where(ok, (contacts.travel[:, 0] - contacts.travel[:, 1]) / 2, 0.0)
+        shift = np.zeros(len(ok))
+        shift[ok] = (contacts.travel[ok, 0] - contacts.travel[ok, 1]) / 2
         batch = GraspBatch(centers + axes * shift[:, None], axes, approaches, np.where(ok, contacts.widths, 0.0))[ok]
         T_table_grasp = T @ batch.T_obj_grasp()
         open_w = gripper.opening(batch.widths)
@@ -411,7 +412,8 @@ def sample_top_down(
         ok[idx[hit]] = False
         # The label is where the fingers stop on the mesh: its centre the contacts' midpoint, its width theirs (the
         # hand, re-fitted there, opens as fitted; the object slides between the fingers until both touch).
-        shift = np.where(ok, (contacts.travel[:, 0] - contacts.travel[:, 1]) / 2, 0.0)
+        shift = np.zeros(len(ok))
+        shift[ok] = (contacts.travel[ok, 0] - contacts.travel[ok, 1]) / 2
         batch = GraspBatch(centers + axes * shift[:, None], axes, approaches, np.where(ok, contacts.widths, 0.0))
         found.append(batch[ok])
         total += int(ok.sum())

@@ -103,7 +103,9 @@ class LabelPlanner:
         """The best labels of the objects now on the table, fitted to `heightmap_m` (see `Planner.plan`)."""
         config = self.store.config
         found = self.store.scene_grasps(self.scene())
-        order = np.argsort(-found.quality, kind="stable")
+        # best quality first; among equals (a 10-sample average ties often) the deepest: more of the object
+        # between the pads, its centre of mass nearer them
+        order = np.lexsort((found.grasps.centers[:, 2], -found.quality))
         order = order[found.quality[order] >= self.min_quality]
         labels = found.grasps[order]
         u, v = spec.world_to_pixel(labels.centers[:, 0], labels.centers[:, 1])
