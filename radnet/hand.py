@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from configs import InputError
-from radnet.heightmap import HeightmapSpec
+from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
 __all__ = ["GripperConfig", "FitConfig", "FittedGrasps", "fit_top_down", "check_gripper"]
 
@@ -128,6 +128,15 @@ class FittedGrasps:
     """how far the highest point under the open fingers lies below their tips, metres"""
     contacts_uv: np.ndarray
     """(N, 2, 2) pixel (u, v) of the run's two edges, where the pads touch: the −axis jaw's, then the +axis's"""
+    spec: HeightmapSpec
+    """the grid the pixel coordinates are on"""
+
+    def grasp(self, i: int, confidence: float) -> TopDownGrasp:
+        """Fitted grasp `i` (which must be valid) as a world-frame `TopDownGrasp`, width = the run's."""
+        x, y = self.spec.pixel_to_world(self.u[i], self.v[i])
+        return TopDownGrasp(
+            float(x), float(y), float(self.z[i]), float(self.theta[i]), float(self.width[i]), float(confidence)
+        )
 
 
 def fit_top_down(
@@ -169,7 +178,7 @@ def fit_top_down(
         _fit(height, spec.metres_per_px, u[i : i + chunk], v[i : i + chunk], theta[i : i + chunk], gripper, config)
         for i in range(0, max(len(u), 1), chunk)
     ]
-    return FittedGrasps(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+    return FittedGrasps(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, spec=spec)
 
 
 def _fit(height, p, u0, v0, theta, g: GripperConfig, c: FitConfig) -> dict[str, np.ndarray]:

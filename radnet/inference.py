@@ -138,18 +138,7 @@ def predict(
     vs, us = np.array(peaks, dtype=np.float64).T
     theta = angles[np.argmax(logits, axis=1)] % math.pi
     fitted = fit_top_down(h, spec, us, vs, theta, gripper or GripperConfig(), fit)
-    x, y = spec.pixel_to_world(fitted.u, fitted.v)
-    grasps = [
-        TopDownGrasp(
-            float(x[i]),
-            float(y[i]),
-            float(fitted.z[i]),
-            float(fitted.theta[i]),
-            float(fitted.width[i]),
-            float(prob[peaks[i]]),
-        )
-        for i in np.nonzero(fitted.valid)[0]
-    ]
+    grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]
 
 

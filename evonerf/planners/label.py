@@ -112,21 +112,12 @@ class LabelPlanner:
         theta = np.arctan2(labels.axes[:, 1], labels.axes[:, 0])
         fitted = fit_top_down(spec.check(heightmap_m), spec, u, v, theta, config.gripper, config.fit)
         keep = fitted.valid & (np.abs(fitted.z - labels.centers[:, 2]) <= _FIT_TOLERANCE_M)
-        x, y = spec.pixel_to_world(fitted.u, fitted.v)
         grasps: list[TopDownGrasp] = []
         for i in np.nonzero(keep)[0]:
-            if any(math.hypot(x[i] - chosen.x, y[i] - chosen.y) < self.nms_radius_m for chosen in grasps):
+            grasp = fitted.grasp(i, found.quality[order[i]])
+            if any(math.hypot(grasp.x - chosen.x, grasp.y - chosen.y) < self.nms_radius_m for chosen in grasps):
                 continue
-            grasps.append(
-                TopDownGrasp(
-                    float(x[i]),
-                    float(y[i]),
-                    float(fitted.z[i]),
-                    float(fitted.theta[i]),
-                    float(fitted.width[i]),
-                    float(found.quality[order[i]]),
-                )
-            )
+            grasps.append(grasp)
             if len(grasps) >= self.k:
                 break
         return grasps, np.array([g.confidence for g in grasps], dtype=np.float32)
