@@ -147,7 +147,7 @@ def fit_top_down(
     theta: np.ndarray,
     gripper: GripperConfig,
     config: FitConfig | None = None,
-    chunk: int = 1024,
+    chunk: int = 512,
 ) -> FittedGrasps:
     """Fit vertical grasps at pixel locations and closing angles to a heightmap.
 
@@ -201,8 +201,10 @@ def _fit(height, p, u0, v0, theta, g: GripperConfig, c: FitConfig) -> dict[str, 
     # The palm bounds the tips from below: palm bottom = tip + finger length, over the palm's footprint.
     palm_low = _palm_max(height, p, u0, v0, cos, sin, g) - g.finger_length_m + c.clearance_m
     tip_low = np.maximum(c.table_clearance_m, palm_low)
-    n_levels = max(1, math.floor((profile[:, j0].max(initial=0.0) - c.table_clearance_m) / c.level_step_m + 1e-6) + 1)
-    tips = c.table_clearance_m + c.level_step_m * np.arange(n_levels)  # (L,)
+    # tip heights on the level grid, from the lowest any candidate's palm allows to the highest centre
+    first = max(0, math.ceil((tip_low.min(initial=0.0) - c.table_clearance_m) / c.level_step_m - 1e-6))
+    last = math.floor((profile[:, j0].max(initial=0.0) - c.table_clearance_m) / c.level_step_m + 1e-6)
+    tips = c.table_clearance_m + c.level_step_m * np.arange(first, max(first, last) + 1)  # (L,)
 
     j = np.arange(len(s))
     above = profile[:, None, :] >= tips[None, :, None]  # (N, L, J): material at the tips' height

@@ -31,7 +31,7 @@ from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
 __all__ = ["AnalyticPlanner"]
 
-_CHUNK = 2048
+_CHUNK = 512
 _MIN_GRADIENT = 1e-5
 
 

@@ -23,7 +23,7 @@ class AnalyticConfig:
     candidates are then turned to the angle their contact normals give"""
     max_candidates: int = 20000
     """(pixel, angle) candidates evaluated per heightmap; more are subsampled by the seeded rng — our choice
-    (about 0.1 s on one core)"""
+    (1.3 s a 128² heightmap of 3 glasses through `radnet.hand.fit_top_down`, 2-core machine with a run beside it)"""
     n_refine: int = 64
     """best candidates re-evaluated at the angle of their contact normals — our choice"""
     clearance_scale_m: float = 0.02
