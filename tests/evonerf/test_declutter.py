@@ -106,7 +106,9 @@ def test_protocols_end_rounds_as_they_say(net, protocol):
     config = _config(protocol=protocol, n_objects=3)
     grasps, record = run_round(config, net, "oracle", "none", 0)
     failures = [not g["success"] for g in grasps]
-    if protocol == "evonerf":
+    if record["end"] == "no_grasp":  # nothing planned on an unchanged table: the oracle's plan would not change
+        assert grasps[-1]["grasp"] is None and all(g["grasp"] is not None for g in grasps[:-1])
+    elif protocol == "evonerf":
         assert record["attempts"] == 3 or record["end"] == "cleared"
     else:
         assert record["end"] == "cleared" or failures[-2:] == [True, True]
