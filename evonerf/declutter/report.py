@@ -1,8 +1,8 @@
 """What a decluttering run tells a person: metrics per method, Evo-NeRF-style tables, bar charts, grasp pictures.
 
 `metrics` sums the records; `tables_markdown` writes Table 1 (successes per object kind, early stop vs full
-capture) and Table 2 (objects cleared per scene) of Evo-NeRF's supplement; `bar_chart` and `grasp_picture`
-draw them.
+capture) and Table 2 (objects cleared per scene) of Evo-NeRF's supplement, and Table 3 (coverage: objects with a
+top-down label that holds, by kind and resting pose); `bar_chart` and `grasp_picture` draw them.
 """
 
 from __future__ import annotations
