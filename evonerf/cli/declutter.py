@@ -11,7 +11,19 @@ from evonerf.config import Config
 COMMAND = ("declutter",)
 GROUP_HELP = ""
 HELP = "sequential decluttering in simulation: evolving NeRF + Rad-Net against its baselines (resumable)"
-SECTIONS = ("declutter", "scene", "trajectory", "render", "sim", "nerf", "heightmap", "predict", "planner", "rgbd")
+SECTIONS = (
+    "declutter",
+    "scene",
+    "trajectory",
+    "render",
+    "sim",
+    "grasps",
+    "nerf",
+    "heightmap",
+    "predict",
+    "planner",
+    "rgbd",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

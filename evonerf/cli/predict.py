@@ -20,7 +20,7 @@ from evonerf.config import Config
 COMMAND = ("predict",)
 GROUP_HELP = ""
 HELP = "top-down grasps of one heightmap (.npy, metres, NaN = nothing seen) from a Rad-Net checkpoint"
-SECTIONS = ("predict", "heightmap")
+SECTIONS = ("predict", "grasps", "heightmap")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -16,7 +16,7 @@ from evonerf.config import Config
 COMMAND = ("train",)
 GROUP_HELP = ""
 HELP = "train Rad-Net (C8 location U-Net + C16/C2 rotation net) on a dataset folder"
-SECTIONS = ("radnet", "train", "predict", "heightmap")
+SECTIONS = ("radnet", "train", "predict", "grasps", "heightmap")
 
 PRESET_LAYERS = ("radnet",)
 """The training recipe configs/radnet.yaml (Evo-NeRF C.3), laid over --preset before --config and options."""

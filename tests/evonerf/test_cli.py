@@ -24,6 +24,15 @@ def test_option_help_comes_from_config_docstrings(capsys):
     assert "52 recorded on the real robot, Evo-NeRF B" in out
 
 
+@pytest.mark.parametrize("command", [["declutter"], ["predict"], ["train"]])
+def test_commands_that_fit_grasps_take_the_hand_on_the_command_line(capsys, command):
+    """They execute through `grasps.gripper` and `grasps.fit`, so those options must be theirs too."""
+    with pytest.raises(SystemExit):
+        main([*command, "--help"])
+    out = capsys.readouterr().out
+    assert "--grasps.gripper.max-width-m" in out and "--grasps.fit.clearance-m" in out
+
+
 def test_scene_render_smoke(tmp_path):
     out = tmp_path / "scene"
     code = main(
