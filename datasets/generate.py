@@ -1,6 +1,7 @@
 """`evonerf dataset generate`: the synthetic glass dataset, one independent seeded scene at a time.
 
-Per scene (Evo-NeRF B): compose 1–3 objects, label grasps, render the capture views with pose noise,
+Per scene (Evo-NeRF B): compose 1–3 objects (from the mesh library's meshes of the scene's split), recall
+or make their grasp labels (`datasets.library`), render the capture views with pose noise,
 fit a NeRF for 1000 steps, render its top-down heightmap at transmittance 0.9 beside the ray-cast
 ground truth, project the labels, write the record. Scenes run in parallel on local processes or
 on a Ray cluster; `index.jsonl` makes a killed run resumable.
@@ -9,6 +10,7 @@ on a Ray cluster; `index.jsonl` makes a killed run resumable.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 import traceback
@@ -51,6 +53,16 @@ class DatasetConfig:
     """share of scenes held out as the test split — 237 of 8667, Evo-NeRF B"""
     threads_per_scene: int = 1
     """torch threads a scene uses; results are identical for the same value on any backend (our choice)"""
+    meshes_per_kind: int = 16
+    """procedural meshes per kind in the mesh library scenes draw from, each labelled once per stable pose
+    (Dex-Net's way) — our choice; 0: a new mesh for every object, labelled afresh"""
+    test_meshes_per_kind: int = 2
+    """library meshes per kind only test scenes place, so validation sees unseen objects — our choice"""
+    library_seed: int = 0
+    """seed of the mesh library and its labels, apart from the dataset seed so datasets share a label cache"""
+    label_cache: str = ""
+    """folder of cached library labels, shareable between datasets (keyed by mesh and config);
+    empty: DATASET/labels"""
 
 
 def scene_seed(dataset_seed: int, index: int) -> int:
@@ -86,6 +98,31 @@ def _nerf_heightmap(views, clean_poses, config, seed: int) -> np.ndarray:
     return trainer.render_heightmap(HeightmapSpec.from_config(config.heightmap))
 
 
+@functools.lru_cache(maxsize=2)
+def _library(kinds: tuple[str, ...], meshes_per_kind: int, test_meshes_per_kind: int, seed: int):
+    """The mesh library, made once per worker process."""
+    from datasets.library import MeshLibrary
+
+    return MeshLibrary(kinds, meshes_per_kind, test_meshes_per_kind, seed)
+
+
+def _new_label_store(config, cache_dir: Path | None):
+    from datasets.library import TopDownLabels
+
+    return TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.dataset.library_seed, cache_dir)
+
+
+_STORES: dict[str, object] = {}
+"""label stores of this worker process by (config, cache folder), so a worker reads each cached label once"""
+
+
+def _label_store(config, cache_dir: Path | None):
+    key = repr((config.grasps, config.heightmap.metres_per_px, config.dataset.library_seed, cache_dir))
+    if key not in _STORES:
+        _STORES[key] = _new_label_store(config, cache_dir)
+    return _STORES[key]
+
+
 def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir: str | None = None) -> dict:
     """Make and write scene `index` of the dataset at `root`; returns its `index.jsonl` line.
 
@@ -110,7 +147,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
     numba.set_num_threads(min(config.dataset.threads_per_scene, numba.config.NUMBA_NUM_THREADS))
     seed = scene_seed(config.seed, index)
     # Each stage draws from its own stream, so skipping one (depth_source: gt) leaves the others unchanged.
-    compose_seq, label_seq, render_seq, nerf_seq = np.random.SeedSequence(seed).spawn(4)
+    compose_seq, _, render_seq, nerf_seq = np.random.SeedSequence(seed).spawn(4)  # labels: the store's seed
     entry = {
         "id": fmt.scene_id(index),
         "split": scene_split(config.seed, index, config.dataset.test_fraction),
@@ -120,13 +157,22 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
     seconds: dict[str, float] = {}
     try:
         with _timed(seconds, "compose"):
-            meshes = load_objects_dir(objects_dir) if objects_dir else None
+            meshes, cache_dir = None, None
+            if objects_dir:
+                meshes = load_objects_dir(objects_dir)
+            elif config.dataset.meshes_per_kind > 0:
+                d = config.dataset
+                library = _library(tuple(config.scene.kinds), d.meshes_per_kind, d.test_meshes_per_kind, d.library_seed)
+                meshes = library.split(entry["split"])
+                cache_dir = Path(d.label_cache) if d.label_cache else Path(root) / "labels"
             compose_rng = np.random.default_rng(compose_seq)
             scene = compose_scene(config.scene, compose_rng, meshes=meshes)
             look = sample_look(scene, config.render, compose_rng)
         spec = HeightmapSpec.from_config(config.heightmap)
         with _timed(seconds, "labels"):
-            grasps, quality, label_objects = label_scene(scene, np.random.default_rng(label_seq), config.grasps, spec)
+            # fresh procedural meshes are never seen again: their labels are not worth keeping
+            store = _label_store(config, cache_dir) if meshes is not None else _new_label_store(config, None)
+            grasps, quality, label_objects = label_scene(scene, store, spec)
         arrays: dict[str, np.ndarray] = {}
         if config.dataset.depth_source == "nerf":
             trajectory = dataclasses.replace(config.trajectory, n_views=config.dataset.n_views)
@@ -153,6 +199,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
                     {
                         "object_id": o.object_id,
                         "kind": o.kind,
+                        "mesh": o.mesh.metadata.get("library_mesh"),
                         "stable_pose": o.stable_pose,
                         "T_world_obj": np.asarray(o.T_world_obj).tolist(),
                     }

@@ -8,7 +8,6 @@ become `(u_px, v_px, theta_rad, z_m, width_m)` rows on the heightmap grid (`proj
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -245,35 +244,21 @@ def project_top_down(grasps: SceneGrasps, spec: HeightmapSpec) -> tuple[np.ndarr
     return labels.astype(np.float32), np.asarray(grasps.quality)[inside].astype(np.float32)
 
 
-def label_scene(
-    scene: Scene,
-    rng: np.random.Generator,
-    config: GraspConfig,
-    spec: HeightmapSpec,
-    grasps_per_pose: int | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rad-Net labels of a scene in one call: label the pose each object rests on, filter, project.
+def label_scene(scene: Scene, store, spec: HeightmapSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rad-Net labels of a scene: each object's labels at the pose it rests on, filtered, projected on `spec`.
 
     The labels are vertical grasps fitted to the heightmap as every planner fits them (`sample_top_down`).
 
     Args:
-        scene: the composed scene (each object's `stable_pose` indexes `stable_poses(mesh, n)`).
-        rng: the only source of randomness.
-        config: grasp labelling parameters.
+        scene: the composed scene.
+        store: the `datasets.library.TopDownLabels` that labels (or recalls) each object's pose.
         spec: the heightmap grid.
-        grasps_per_pose: overrides `config.n_grasps_per_pose`.
 
     Returns:
         labels: (K, 5) float32 `u_px, v_px, theta_rad, z_m, width_m`; quality: (K,) float32;
         object_ids: (K,) int32, the scene object each label takes.
     """
-    if grasps_per_pose is not None:
-        config = dataclasses.replace(config, n_grasps_per_pose=int(grasps_per_pose))
-    object_labels = [
-        label_object(o.mesh, rng, config, pose_indices=[o.stable_pose], top_down_metres_per_px=spec.metres_per_px)
-        for o in scene.objects
-    ]
-    found = scene_grasps(scene, object_labels, config, top_down=True)
+    found = store.scene_grasps(scene)
     labels, quality = project_top_down(found, spec)
     u, v = spec.world_to_pixel(found.grasps.centers[:, 0], found.grasps.centers[:, 1])
     inside = (u >= -0.5) & (u < spec.size_px - 0.5) & (v >= -0.5) & (v < spec.size_px - 0.5)

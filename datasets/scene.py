@@ -6,8 +6,10 @@ and yaw uniform in ±π/2, placed only where python-fcl finds it clear of the ob
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +19,9 @@ import trimesh
 
 from configs import InputError, atomic_write
 from datasets.objects import GLASS_KINDS, GLASSWARE_KINDS, make_glassware
+
+MeshChoice = trimesh.Trimesh | Sequence[trimesh.Trimesh]
+"""what a name stands for when composing: one mesh, or several of one kind to draw from"""
 
 __all__ = [
     "SceneConfig",
@@ -124,19 +129,32 @@ def resting_side(T_world_obj: np.ndarray) -> str:
     return "upright" if up > math.cos(math.pi / 6) else "upside_down" if up < -math.cos(math.pi / 6) else "side"
 
 
+_POSES: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+"""`stable_poses` results by mesh and count: library meshes recur in every scene, and the search costs 0.3 s"""
+
+
 def stable_poses(mesh: trimesh.Trimesh, n: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """The `n` most probable stable poses of `mesh` on a plane, as trimesh computes them.
+    """The `n` most probable stable poses of `mesh` on a plane, as trimesh computes them (kept per mesh).
 
     Returns:
         transforms: (k, 4, 4) float64, each placing the mesh at rest on z = 0, k ≤ n.
         probabilities: (k,) float64 quasi-static probabilities renormalised to sum to 1.
     """
-    transforms, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1)
-    order = np.argsort(-probs, kind="stable")[:n]
-    transforms, probs = transforms[order], probs[order]
-    for T in transforms:  # rest exactly on the table, whatever trimesh's rounding
-        T[2, 3] -= (mesh.vertices @ T[:3, :3].T + T[:3, 3])[:, 2].min()
-    return transforms, probs / probs.sum()
+    digest = hashlib.sha256(str(n).encode())
+    digest.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    key = digest.hexdigest()
+    if key not in _POSES:
+        if len(_POSES) >= 1024:  # fresh procedural meshes never recur: keep memory bounded
+            _POSES.clear()
+        transforms, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1)
+        order = np.argsort(-probs, kind="stable")[:n]
+        transforms, probs = transforms[order], probs[order]
+        for T in transforms:  # rest exactly on the table, whatever trimesh's rounding
+            T[2, 3] -= (mesh.vertices @ T[:3, :3].T + T[:3, 3])[:, 2].min()
+        _POSES[key] = transforms, probs / probs.sum()
+    transforms, probs = _POSES[key]
+    return transforms.copy(), probs.copy()
 
 
 def fcl_object(mesh: trimesh.Trimesh, T_world_mesh: np.ndarray | None = None) -> fcl.CollisionObject:
@@ -160,20 +178,26 @@ def _yaw(angle: float, x: float, y: float) -> np.ndarray:
 
 
 def draw_object(
-    config: SceneConfig, rng: np.random.Generator, meshes: dict[str, trimesh.Trimesh] | None = None
+    config: SceneConfig, rng: np.random.Generator, meshes: Mapping[str, MeshChoice] | None = None
 ) -> tuple[str, trimesh.Trimesh]:
-    """A random object: a procedural one of `config.kinds`, or a copy of one of the user's `meshes` by name."""
+    """A random object: a procedural one of `config.kinds`, or a copy of one of `meshes` (a name, then its mesh).
+
+    `meshes` maps a name (a kind) to a mesh or to several meshes of that kind (a `MeshLibrary` split).
+    """
     if meshes is None:
         kind = str(rng.choice(list(config.kinds)))
         return kind, make_glassware(kind, rng)
     kind = str(rng.choice(sorted(meshes)))
-    return kind, meshes[kind].copy()
+    choice = meshes[kind]
+    if isinstance(choice, trimesh.Trimesh):
+        return kind, choice.copy()
+    return kind, choice[int(rng.integers(len(choice)))].copy()
 
 
 def compose_scene(
     config: SceneConfig,
     rng: np.random.Generator,
-    meshes: dict[str, trimesh.Trimesh] | None = None,
+    meshes: Mapping[str, MeshChoice] | None = None,
     n_objects: int | None = None,
 ) -> Scene:
     """Place objects one by one on stable poses at random SE(2) poses, clear of each other.
@@ -181,7 +205,8 @@ def compose_scene(
     Args:
         config: composition rules.
         rng: the only source of randomness.
-        meshes: user meshes by name to draw from instead of procedural `config.kinds`.
+        meshes: meshes by name (user meshes, or a mesh library's split by kind) to draw from instead of
+            procedural `config.kinds`.
         n_objects: a fixed count instead of one uniform in [n_objects_min, n_objects_max].
     """
     unknown = [k for k in config.kinds if k not in GLASSWARE_KINDS]

@@ -20,13 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from configs import InputError
+from datasets.library import TopDownLabels
 from datasets.scene import resting_side
 from datasets.trajectory import capture_poses, intrinsics, perturb_pose
 from evonerf.camera import Camera
 from evonerf.declutter.methods import build_method
 from evonerf.declutter.table import SimTable
 from evonerf.nerf.evolve import removal_box
-from evonerf.planners.label import TopDownLabels, coverage
+from evonerf.planners.label import coverage
 from radnet.heightmap import HeightmapSpec
 
 __all__ = ["run_round", "scene_seed", "steps_per_frame", "reset_boxes", "pick_grasp"]

@@ -100,7 +100,7 @@ def run_declutter(config, net, out: Path, meshes=None, preset: str = "cpu", prog
     done = {(r["method"], r["capture"], r["scene"]) for r in rounds}
     todo = [key for key in planned if key not in done]
     pictures = out / "grasps" if config.declutter.pictures else None
-    from evonerf.planners.label import TopDownLabels
+    from datasets.library import TopDownLabels
 
     labels = TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.seed)  # each object labelled once
     bar = tqdm(todo, desc="declutter", unit="round", disable=not progress)

@@ -14,7 +14,6 @@ _SOURCES = {
     "AnalyticPlanner": "evonerf.planners.analytic",
     "RadNetPlanner": "evonerf.planners.learned",
     "LabelPlanner": "evonerf.planners.label",
-    "TopDownLabels": "evonerf.planners.label",
     "AnalyticConfig": "evonerf.planners.config",
     "PlannerConfig": "evonerf.planners.config",
 }

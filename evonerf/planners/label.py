@@ -1,7 +1,7 @@
 """The planner a perfect Rad-Net would be: ground-truth top-down labels on the table as it is now.
 
-Each object's vertical grasps are labelled once per stable pose (`datasets.labels.label_object` with
-`sample_top_down`) and kept; on every call the labels of the objects' present poses are filtered for
+Each object's vertical grasps are labelled once per stable pose and kept (`datasets.library.TopDownLabels`);
+on every call the labels of the objects' present poses are filtered for
 collisions (`scene_grasps`) and, best quality first, fitted to the heightmap through
 `radnet.hand.fit_top_down`, the rule Rad-Net and the analytic planner execute through. A label whose fit
 lands elsewhere than it was labelled (a neighbour under a finger) is skipped. It is the upper bound every
@@ -10,78 +10,19 @@ planner is measured against.
 
 from __future__ import annotations
 
-import hashlib
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from datasets.grasps import GraspConfig
-from datasets.labels import ObjectLabels, SceneGrasps, label_object, scene_grasps
-from datasets.quality import object_mass
-from datasets.scene import Scene, SceneObject, stable_poses
+from datasets.library import TopDownLabels
+from datasets.scene import Scene
 from radnet.hand import fit_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
-__all__ = ["LabelPlanner", "TopDownLabels", "coverage"]
+__all__ = ["LabelPlanner", "coverage"]
 
-_POSE_TOLERANCE_RAD = 0.05
-"""an object rests on a stable pose when their up directions agree within this (settling tilts them)"""
 _FIT_TOLERANCE_M = 0.004
 """a label is executed only if its fit on the table's heightmap puts the pads within this of its label"""
-
-
-@dataclass
-class _ObjectEntry:
-    transforms: np.ndarray
-    mass_kg: float
-    labels: dict
-
-
-class TopDownLabels:
-    """Top-down labels of objects by stable pose, computed on first use and kept (keyed by mesh and settings).
-
-    Args:
-        config: the `grasps` section (gripper, fit, sampling, quality).
-        metres_per_px: pitch of the heightmap the labels are fitted to.
-        seed: seed of the labelling; each (mesh, pose) gets its own stream, so labels do not depend on order.
-    """
-
-    def __init__(self, config: GraspConfig, metres_per_px: float, seed: int = 0):
-        self.config, self.metres_per_px, self.seed = config, metres_per_px, seed
-        self._key = repr((config, metres_per_px, seed)).encode()
-        self._objects: dict[str, _ObjectEntry] = {}
-
-    def _entry(self, obj: SceneObject) -> tuple[str, _ObjectEntry]:
-        digest = hashlib.sha256(self._key)
-        digest.update(np.ascontiguousarray(obj.mesh.vertices, dtype=np.float64).tobytes())
-        digest.update(np.ascontiguousarray(obj.mesh.faces, dtype=np.int64).tobytes())
-        key = digest.hexdigest()
-        if key not in self._objects:
-            transforms, _ = stable_poses(obj.mesh, self.config.n_stable_poses)
-            self._objects[key] = _ObjectEntry(transforms, object_mass(obj.mesh, self.config), {})
-        return key, self._objects[key]
-
-    def labels(self, obj: SceneObject) -> ObjectLabels:
-        """The labels of the stable pose `obj` rests on now (no poses if it rests on none of them)."""
-        key, entry = self._entry(obj)
-        up_obj = obj.T_world_obj[2, :3]
-        agree = entry.transforms[:, 2, :3] @ up_obj
-        pose = int(np.argmax(agree)) if len(agree) and agree.max() >= math.cos(_POSE_TOLERANCE_RAD) else None
-        if pose is None:
-            return ObjectLabels([], entry.mass_kg)
-        if pose not in entry.labels:
-            words = [self.seed, pose, *np.frombuffer(bytes.fromhex(key[:16]), dtype=np.uint32).tolist()]
-            rng = np.random.default_rng(np.random.SeedSequence(words))
-            entry.labels[pose] = label_object(
-                obj.mesh, rng, self.config, pose_indices=[pose], top_down_metres_per_px=self.metres_per_px
-            )
-        return entry.labels[pose]
-
-    def scene_grasps(self, scene: Scene) -> SceneGrasps:
-        """The collision-free top-down labels of every object of `scene` at its present pose."""
-        labels = [self.labels(o) for o in scene.objects]
-        return scene_grasps(scene, labels, self.config, top_down=True, pose_tolerance_rad=_POSE_TOLERANCE_RAD)
 
 
 class LabelPlanner:

@@ -125,3 +125,22 @@ def test_ray_backend_matches_local(two_scenes, tmp_path):
     finally:
         ray.shutdown()
     assert_same_records(records(root / "a"), records(tmp_path))
+
+
+def test_test_scenes_place_only_held_out_meshes_and_a_warm_label_cache_changes_nothing(tmp_path):
+    cache = tmp_path / "labels"
+    library = {"test_fraction": 0.5, "meshes_per_kind": 3, "test_meshes_per_kind": 1, "label_cache": str(cache)}
+    config = tiny_config(dataset={"depth_source": "gt", **library})
+    generate(tmp_path / "cold", 6, config, progress=False)
+    cached = sorted(cache.rglob("*.npz"))
+    assert cached
+    generate(tmp_path / "warm", 6, config, progress=False)
+    assert sorted(cache.rglob("*.npz")) == cached  # the second dataset labelled nothing
+    cold = records(tmp_path / "cold")
+    assert_same_records(cold, records(tmp_path / "warm"))
+    splits = {e["id"]: e["split"] for e in fmt.latest_index(tmp_path / "cold").values()}
+    assert set(splits.values()) == {"train", "test"}
+    for scene_id, record in cold.items():
+        for obj in json.loads(str(record["meta"]))["objects"]:
+            held_out = obj["mesh"] == f"{obj['kind']}/00"
+            assert held_out == (splits[scene_id] == "test"), (scene_id, obj["mesh"])

@@ -15,6 +15,7 @@ from shapes import DOWN, X, Y, make_box
 from configs import InputError
 from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, sample_antipodal
 from datasets.gripper import Gripper, GripperConfig, close_jaws
+from datasets.library import TopDownLabels
 from datasets.labels import (
     ObjectLabels,
     PoseLabels,
@@ -212,8 +213,9 @@ def test_label_scene_gives_reproducible_top_down_labels_on_the_grid():
         objects.append(SceneObject(object_id, kind, mesh, T_world_obj, upright))
     scene = Scene(objects)
     spec = HeightmapSpec(128, 0.0045)
-    labels, quality, object_ids = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
-    again, quality_again, _ = label_scene(scene, np.random.default_rng(0), GraspConfig(), spec, grasps_per_pose=60)
+    config = GraspConfig(n_grasps_per_pose=60)
+    labels, quality, object_ids = label_scene(scene, TopDownLabels(config, spec.metres_per_px), spec)
+    again, quality_again, _ = label_scene(scene, TopDownLabels(config, spec.metres_per_px), spec)
     assert np.array_equal(labels, again) and np.array_equal(quality, quality_again)
     assert object_ids.shape == quality.shape and set(object_ids.tolist()) <= {1, 2}
     assert labels.dtype == np.float32 and labels.shape == (len(quality), 5) and len(quality) > 0

@@ -8,10 +8,11 @@ import pytest
 import configs
 from datasets.grasps import GraspConfig
 from datasets.heightmap import gt_heightmap
+from datasets.library import TopDownLabels
 from datasets.objects import make_glassware
 from datasets.scene import Scene, SceneObject, resting_side, stable_poses
 from evonerf.config import Config
-from evonerf.planners import LabelPlanner, Planner, TopDownLabels
+from evonerf.planners import LabelPlanner, Planner
 from evonerf.planners.label import coverage
 from evonerf.sim import World
 from radnet.heightmap import HeightmapSpec
