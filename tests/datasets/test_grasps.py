@@ -15,7 +15,6 @@ from shapes import DOWN, X, Y, make_box
 from configs import InputError
 from datasets.grasps import GraspBatch, GraspConfig, ParallelJawGrasp, sample_antipodal
 from datasets.gripper import Gripper, GripperConfig, close_jaws
-from datasets.library import TopDownLabels
 from datasets.labels import (
     ObjectLabels,
     PoseLabels,
@@ -25,6 +24,7 @@ from datasets.labels import (
     project_top_down,
     scene_grasps,
 )
+from datasets.library import TopDownLabels
 from datasets.objects import make_glassware
 from datasets.scene import Scene, SceneObject, fcl_object, stable_poses
 from radnet.heightmap import HeightmapSpec, TopDownGrasp

@@ -1,4 +1,4 @@
-"""The mesh library and its label cache: fixed meshes split by mesh, labels read back bit for bit, never across configs."""
+"""The mesh library and its label cache: meshes split by mesh, labels read back bit for bit, never across configs."""
 
 import dataclasses
 
