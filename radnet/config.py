@@ -19,6 +19,10 @@ class RadNetConfig:
     location_widths: tuple[int, ...] = (8, 16, 32, 64)
     """regular C8 fields per U-Net level (×8 channels each), one level per entry, halving resolution —
     our choice, sized like Zhu et al. 2022 (Evo-NeRF C.2 gives no widths); the cpu preset halves it"""
+    location_input_stride: int = 1
+    """1 or 2: with 2 the location U-Net reads the heightmap halved by an anti-aliased `BlurPool` and its map is
+    upsampled back, a quarter of the work (the hand's fit re-centres every grasp on the full-resolution
+    heightmap) — our choice; the cpu preset uses 2"""
     rotation_group_order: int = 16
     """order N of the rotation group C_N of the rotation ResNet — 16, Evo-NeRF C.2"""
     rotation_quotient_order: int = 2

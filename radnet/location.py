@@ -9,6 +9,7 @@ pixel grid maps onto itself). Anti-aliased `BlurPool` halvings instead of 2×2 m
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from e2cnn import nn as enn
 from torch import nn
 
@@ -32,6 +33,10 @@ class LocationNet(nn.Module):
         widths = config.location_widths
         if len(widths) < 1:
             raise ValueError("location_widths needs at least one level")
+        if config.location_input_stride not in (1, 2):
+            raise ValueError(f"location_input_stride must be 1 or 2, got {config.location_input_stride}")
+        self.input_stride = config.location_input_stride
+        self.input_pool = BlurPool() if self.input_stride == 2 else None
         types = [groups.regular_type(order, w) for w in widths]
         self.in_type = groups.trivial_type(order, 1)
         self.levels = len(widths)
@@ -52,11 +57,13 @@ class LocationNet(nn.Module):
 
     @property
     def multiple_px(self) -> int:
-        """Heightmap sides must be a multiple of this (one halving per level below the top)."""
-        return 2 ** (self.levels - 1)
+        """Heightmap sides must be a multiple of this (the input stride, then one halving per level below the top)."""
+        return self.input_stride * 2 ** (self.levels - 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, 1, H, W) scaled heights → (B, 1, H, W) success logits."""
+        if self.input_pool is not None:
+            x = self.input_pool(x)
         if self.equivariant:
             x = enn.GeometricTensor(x, self.in_type)
         x = self.stem(x)
@@ -69,4 +76,7 @@ class LocationNet(nn.Module):
         for i in reversed(range(self.levels - 1)):
             x = self.merge[i](cat(self.up[i](x), skips[i]))
         x = self.head(x)
-        return x.tensor if self.equivariant else x
+        x = x.tensor if self.equivariant else x
+        if self.input_stride == 2:  # symmetric about the centre, like the halving: 90° turns stay exact
+            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+        return x

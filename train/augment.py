@@ -1,8 +1,12 @@
-"""Augmentations of Evo-NeRF C.3 with their labels moved along: affine warps of heightmaps.
+"""Augmentations of Evo-NeRF C.3 with their labels moved along (affine warps), and NeRF-like depth artifacts.
 
 A warp maps pixel coordinates p = (u, v) of the input to p' = M (p − c) + c + t, c the image centre, with
 M = s · [[1, tan a], [0, 1]] (scale s, shear a along u). Grasp centres move with p, grasp angles with M
 applied to the closing direction in pixel axes (u, v) = (cos θ, −sin θ), widths with its stretch.
+
+`nerf_artifacts` makes a ground-truth heightmap look like one rendered from a NeRF at transmittance 0.9:
+haze a few centimetres above the table, holes where glass was not seen, and thin rims lost. Labels stay:
+the object is still where it was.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import math
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["random_affine", "warp_heightmap", "warp_grasps"]
+__all__ = ["random_affine", "warp_heightmap", "warp_grasps", "nerf_artifacts"]
 
 
 def random_affine(
@@ -52,3 +56,35 @@ def warp_grasps(
     out[:, 4] = grasps[:, 4] * np.linalg.norm(d, axis=1)
     inside = (uv[:, 0] > -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < H - 0.5)
     return out.astype(np.float32), inside
+
+
+def _blobs(rng: np.random.Generator, shape: tuple[int, int], sigma_px: float, fraction: float) -> np.ndarray:
+    """(H, W) bool: smooth random blobs covering about `fraction` of the image."""
+    field = ndimage.gaussian_filter(rng.standard_normal(shape), sigma_px)
+    return field > np.quantile(field, 1.0 - fraction) if fraction > 0 else np.zeros(shape, dtype=bool)
+
+
+def nerf_artifacts(
+    heightmap_m: np.ndarray, rng: np.random.Generator, fog_max_m: float, hole_fraction: float, rim_loss_prob: float
+) -> np.ndarray:
+    """A copy of an (H, W) heightmap (NaN = no surface) with NeRF-like artifacts drawn from `rng`.
+
+    Args:
+        fog_max_m: haze blobs (up to a tenth of the image) rise at most this far above the table.
+        hole_fraction: at most this share of object pixels loses its surface (NaN), in blobs.
+        rim_loss_prob: chance that structures thinner than 2 px (glass rims) sink to what is around them.
+    """
+    h = np.array(heightmap_m, dtype=np.float32)
+    shape = h.shape
+    fog = _blobs(rng, shape, rng.uniform(2.0, 6.0), rng.uniform(0.0, 0.1))
+    haze = ndimage.gaussian_filter(fog.astype(np.float32), 2.0) * rng.uniform(0.0, fog_max_m)
+    h = np.fmax(h, np.where(haze > 0.002, haze, np.nan)).astype(np.float32)
+    if rng.random() < rim_loss_prob:
+        filled = np.nan_to_num(h, nan=0.0)
+        opened = ndimage.grey_opening(filled, size=(3, 3))
+        thin = filled - opened > 0.01
+        h[thin] = opened[thin]
+    objects = np.nan_to_num(h, nan=0.0) > 0.005
+    holes = _blobs(rng, shape, rng.uniform(1.0, 3.0), rng.uniform(0.0, hole_fraction) * objects.mean()) & objects
+    h[holes] = np.nan
+    return h

@@ -36,6 +36,16 @@ class TrainConfig:
     """smallest random scale of location heightmaps — 80 %, Evo-NeRF C.3"""
     location_scale_max: float = 1.0
     """largest random scale of location heightmaps — 100 %, Evo-NeRF C.3"""
+    nerf_artifact_prob: float = 0.5
+    """share of training heightmaps given NeRF-like artifacts (`train.augment.nerf_artifacts`), so a net
+    trained on ground truth reads NeRF depth — our choice"""
+    fog_max_m: float = 0.03
+    """haze of an artifact-augmented heightmap rises at most this far above the table, metres — our choice,
+    the height of the fog measured in NeRF heightmaps of glass (issue 17)"""
+    hole_fraction: float = 0.3
+    """at most this share of object pixels loses its surface in an artifact-augmented heightmap — our choice"""
+    rim_loss_prob: float = 0.5
+    """chance that an artifact-augmented heightmap loses its thin glass rims — our choice"""
     rotation_loss_weight: float = 1.0
     """weight of the rotation loss against the location loss — our choice"""
     heightmap_key: str = "heightmap_nerf"
@@ -61,3 +71,13 @@ class TrainConfig:
     """validation scenes drawn with heatmap and grasps at the end of training"""
     num_workers: int = 0
     """data-loader worker processes (0 = in the main process; the cpu machine has 2 cores)"""
+    cache_scenes: bool = True
+    """keep each scene's arrays in memory after the first read (about 100 KB a scene): epochs after the
+    first read no files — our choice"""
+    precision: str = "32-true"
+    """Lightning's precision flag: 32-true, or bf16-mixed (autocast; 2–3× faster steps on a CPU with
+    AVX-512-BF16/AMX, measured in bench.radnet) and 16-mixed on a GPU"""
+    devices: str = "1"
+    """Lightning's devices flag: how many (or which) accelerators train, e.g. 4 or "0,1" on a GPU machine"""
+    strategy: str = "auto"
+    """Lightning's strategy flag, e.g. ddp to train across several GPUs"""

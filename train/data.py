@@ -1,5 +1,6 @@
 """Scenes as training samples: NaN fill, Evo-NeRF C.3 augmentation with labels, targets, batching.
 
+Augmentation: NeRF-like artifacts on a share of the heightmaps (`augment.nerf_artifacts`), then the C.3 warp.
 A sample is a dict: `heightmap` (1, H, W) float32 metres (NaN filled by `radnet.fill_heightmap`), `mask`
 (H, W) bool object pixels, `loc_target` (H, W), `rot_pixels` (M, 2) and `rot_targets` (M, bins) (see
 `train.targets`), and for validation `match` (H, W, bins). Augmentation draws from a generator seeded by
@@ -56,13 +57,19 @@ class SceneSamples(Dataset):
         self.predict = PredictConfig()
         self.epoch = 0
         self.shape: tuple[int, int] | None = None
+        self._cache: dict = {}
 
     def __len__(self) -> int:
         return len(self.entries)
 
     def scene(self, index: int):
-        """The raw `SceneData` of sample `index`."""
-        return load_scene(self.root, self.entries[index], self.heightmap_key)
+        """The raw `SceneData` of sample `index` (kept in memory with `cache_scenes`)."""
+        if index in self._cache:
+            return self._cache[index]
+        scene = load_scene(self.root, self.entries[index], self.heightmap_key)
+        if self.config.cache_scenes:
+            self._cache[index] = scene
+        return scene
 
     def __getitem__(self, index: int) -> dict:
         entry = self.entries[index]
@@ -76,12 +83,14 @@ class SceneSamples(Dataset):
                 f"scene {entry.id} ({entry.file}): heightmap shape {shape}; all scenes must share one shape "
                 f"({self.shape}) with sides multiples of {self.multiple_px}"
             )
+        grasps, quality = scene.grasps, scene.quality
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        c = self.config
+        if self.augment and rng.random() < c.nerf_artifact_prob:
+            raw = augment.nerf_artifacts(raw, rng, c.fog_max_m, c.hole_fraction, c.rim_loss_prob)
         heightmap = fill_heightmap(raw, self.predict.max_height_m)
         mask = object_mask(raw, self.predict.object_min_height_m)
-        grasps, quality = scene.grasps, scene.quality
         if self.augment:
-            c = self.config
-            rng = np.random.default_rng([self.seed, self.epoch, index])
             M, t = augment.random_affine(
                 rng, shape[0], c.location_shift_frac, c.location_shear_deg, c.location_scale_min, c.location_scale_max
             )

@@ -78,7 +78,7 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     Raises:
         InputError: the dataset is missing, malformed or has an empty split.
     """
-    out = Path(out)
+    out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     tc = config.train
     module = RadNetModule(config.radnet, tc, seed=config.seed)
@@ -90,7 +90,9 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     trainer = L.Trainer(
         max_epochs=tc.epochs,
         accelerator="gpu" if str(config.device).startswith("cuda") else "cpu",
-        devices=1,
+        devices=int(tc.devices) if tc.devices.isdigit() else tc.devices,
+        strategy=tc.strategy,
+        precision=tc.precision,
         logger=[CSVLogger(out / "logs", name="csv"), TensorBoardLogger(out / "logs", name="tensorboard")],
         callbacks=[checkpoints, last, throughput],
         enable_progress_bar=progress,
@@ -102,7 +104,11 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     start = time.perf_counter()
     trainer.fit(module, datamodule=datamodule)
     wall_s = time.perf_counter() - start
-    best = Path(checkpoints.best_model_path) if checkpoints.best_model_path else out / "checkpoints" / "last.ckpt"
+    best = (
+        Path(checkpoints.best_model_path).resolve()
+        if checkpoints.best_model_path
+        else out / "checkpoints" / "last.ckpt"
+    )
     validated = trainer.validate(module, datamodule=datamodule, ckpt_path=str(best), verbose=False)
     val = {k.removeprefix("val/"): v for k, v in _plain(validated[0]).items()}
     result = {

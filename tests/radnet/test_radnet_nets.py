@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,11 +18,11 @@ from radnet.groups import angle_to_bin, bin_angles
 SMALL = RadNetConfig(location_widths=(2, 4, 4), rotation_widths=(2, 2, 4, 4), patch_px=32)
 
 
-@pytest.fixture(scope="module")
-def net() -> RadNet:
+@pytest.fixture(scope="module", params=[1, 2], ids=["full-resolution", "input-stride-2"])
+def net(request) -> RadNet:
     with torch.random.fork_rng():
         torch.manual_seed(0)
-        model = RadNet(SMALL)
+        model = RadNet(dataclasses.replace(SMALL, location_input_stride=request.param))
     # non-trivial batch-norm statistics, so export() has something to get wrong
     model.train()
     with torch.no_grad():
@@ -75,12 +76,16 @@ def test_45_degree_turn_rotates_the_location_map_approximately(net):
     # A 45° turn does not map the pixel grid onto itself, so equivariance is approximate. Tolerance, from
     # 4 net seeds × 3 heightmaps (BlurPool halvings): error / map range median 0.08, worst 0.39 (2×2 max pools:
     # median 0.16, worst 0.45). Asserted on this net's 3 heightmaps: each < 0.45, median < 0.25 (max pools: 0.37).
-    v, u = np.mgrid[:32, :32] - 15.5
-    inner = (u**2 + v**2) < 9.6**2  # away from the border, where the turned map has no counterpart
+    # With an input stride of 2 the U-Net sees the heightmap halved: the same content at twice the pixels
+    # gives it the same feature resolution as the full-resolution net at 32 px.
+    s = net.location_net.input_stride
+    n = 32 * s
+    v, u = np.mgrid[:n, :n] - (n - 1) / 2
+    inner = (u**2 + v**2) < (9.6 * s) ** 2  # away from the border, where the turned map has no counterpart
     ratios = []
     for seed in (7, 8, 9):
-        h = ndimage.gaussian_filter(np.random.default_rng(seed).random((32, 32)), 4.0)
-        h = ((h - h.mean()) / h.std() * 0.03 + 0.05) * np.clip(12.8 - np.hypot(u, v), 0, 4) / 4  # a 5 cm mound
+        h = ndimage.zoom(ndimage.gaussian_filter(np.random.default_rng(seed).random((32, 32)), 4.0), s, order=1)
+        h = ((h - h.mean()) / h.std() * 0.03 + 0.05) * np.clip(12.8 * s - np.hypot(u, v), 0, 4 * s) / (4 * s)
         x = torch.tensor(h, dtype=torch.float32)[None, None]
         with torch.no_grad():
             y, y45 = net.location(x)[0, 0].numpy(), net.location(_turn45(h))[0, 0].numpy()
@@ -147,7 +152,9 @@ def test_default_net_shapes():
 
 
 def test_wrong_input_shapes_are_input_errors(net):
-    with pytest.raises(InputError, match="multiples of 4"):
+    multiple = 4 * net.location_net.input_stride  # two halvings, after the input stride
+    assert net.multiple_px == multiple
+    with pytest.raises(InputError, match=f"multiples of {multiple}"):
         net.location(torch.zeros(1, 1, 30, 30))
     with pytest.raises(InputError, match=r"\(B, 1, H, W\)"):
         net.rotation(torch.zeros(1, 32, 32))
@@ -156,7 +163,7 @@ def test_wrong_input_shapes_are_input_errors(net):
 def test_checkpoint_round_trip_and_errors(net, tmp_path):
     path = radnet.save(net, tmp_path / "net.ckpt")
     loaded = radnet.load(path)
-    assert loaded.config == SMALL
+    assert loaded.config == net.config
     x = _blobs(32, 5)
     with torch.no_grad():
         torch.testing.assert_close(loaded.location(x), net.location(x))
