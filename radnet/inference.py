@@ -79,7 +79,7 @@ def predict_maps(net: RadNet, heightmap_m: np.ndarray, config: PredictConfig | N
     h = _check(heightmap_m, net)
     filled = fill_heightmap(h, config.max_height_m)
     x = torch.from_numpy(filled)[None, None].to(_device(net))
-    prob = torch.sigmoid(net.location(x))[0, 0].cpu().numpy()
+    prob = net.confidence(net.location(x))[0, 0].cpu().numpy()
     return np.where(object_mask(h, config.object_min_height_m), prob, 0.0).astype(np.float32)
 
 
@@ -111,7 +111,7 @@ def predict(
 
     Returns:
         `TopDownGrasp`s: world x, y, z and width of the fitted grasp; theta the centre of the best rotation bin;
-        confidence = the location net's success probability at the pixel, in [0, 1]. Empty if no pixel is an
+        confidence = the location net's calibrated success probability at the pixel, in [0, 1]. Empty if no pixel is an
         object or the hand fits none of the peaks.
     """
     config = config or PredictConfig()
@@ -124,7 +124,7 @@ def predict(
     net.eval()
     filled = fill_heightmap(h, config.max_height_m)
     x = torch.from_numpy(filled)[None, None].to(_device(net))
-    prob = torch.sigmoid(net.location(x))[0, 0].cpu().numpy()
+    prob = net.confidence(net.location(x))[0, 0].cpu().numpy()
     score = np.where(object_mask(h, config.object_min_height_m), prob, -np.inf)
     peaks = nms_peaks(score, k * config.peaks_per_grasp, config.nms_radius_px)
     if not peaks:

@@ -48,6 +48,9 @@ class RadNet(nn.Module):
         self.location_net = LocationNet(self.config)
         self.rotation_net = RotationNet(self.config)
         self.exported = False
+        self.calibration = (1.0, 0.0)
+        """(scale, bias) of the confidence: sigmoid(scale · logit + bias), fitted on validation scenes by `train`
+        (Platt scaling); the identity until then"""
 
     @property
     def bins(self) -> int:
@@ -71,6 +74,11 @@ class RadNet(nn.Module):
         """
         _check_images(heightmaps, "heightmaps", self.multiple_px)
         return self.location_net(heightmaps / self.config.height_scale_m)
+
+    def confidence(self, logits: torch.Tensor) -> torch.Tensor:
+        """Calibrated success probability of location logits (same order as the logits: scale > 0)."""
+        scale, bias = self.calibration
+        return torch.sigmoid(logits * scale + bias)
 
     def rotation(self, patches: torch.Tensor) -> torch.Tensor:
         """Grasp-success logits per angle bin k·π/bins at each patch centre.
@@ -114,9 +122,10 @@ def weights_state(net: nn.Module, prefix: str = "") -> dict[str, torch.Tensor]:
     return {k: v for k, v in net.state_dict(prefix=prefix).items() if k.rsplit(".", 1)[-1] not in _CACHED}
 
 
-def checkpoint_payload(config: RadNetConfig) -> dict[str, Any]:
-    """The `radnet` entry of a checkpoint: what is needed to rebuild the architecture, as plain data."""
-    return {"version": CHECKPOINT_VERSION, "config": configs.to_dict(config)}
+def checkpoint_payload(config: RadNetConfig, calibration: tuple[float, float] = (1.0, 0.0)) -> dict[str, Any]:
+    """The `radnet` entry of a checkpoint: the architecture and the confidence calibration, as plain data."""
+    scale, bias = calibration
+    return {"version": CHECKPOINT_VERSION, "config": configs.to_dict(config), "calibration": [scale, bias]}
 
 
 def save(net: RadNet, path: str | Path) -> Path:
@@ -126,7 +135,8 @@ def save(net: RadNet, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"radnet": checkpoint_payload(net.config), "state_dict": weights_state(net)}, tmp)
+    payload = checkpoint_payload(net.config, net.calibration)
+    torch.save({"radnet": payload, "state_dict": weights_state(net)}, tmp)
     tmp.replace(path)
     return path
 
@@ -171,6 +181,10 @@ def load(checkpoint: str | Path | dict | None = None, map_location: str | torch.
         net = RadNet(config)
     except (ValueError, AssertionError) as error:
         raise InputError(f"{name}: its architecture config {dataclasses.asdict(config)} is invalid ({error})") from None
+    calibration = meta.get("calibration", (1.0, 0.0))
+    if not (isinstance(calibration, (list, tuple)) and len(calibration) == 2 and float(calibration[0]) > 0):
+        raise InputError(f"{name}: its confidence calibration {calibration!r} is not [scale > 0, bias]")
+    net.calibration = (float(calibration[0]), float(calibration[1]))
     net.train()  # drop cached filters so the keys match the stored weights
     try:
         net.load_state_dict(state, strict=True)

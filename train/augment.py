@@ -76,6 +76,7 @@ def nerf_artifacts(
     """
     h = np.array(heightmap_m, dtype=np.float32)
     shape = h.shape
+    objects = np.nan_to_num(h, nan=0.0) > 0.005
     fog = _blobs(rng, shape, rng.uniform(2.0, 6.0), rng.uniform(0.0, 0.1))
     haze = ndimage.gaussian_filter(fog.astype(np.float32), 2.0) * rng.uniform(0.0, fog_max_m)
     h = np.fmax(h, np.where(haze > 0.002, haze, np.nan)).astype(np.float32)
@@ -84,7 +85,6 @@ def nerf_artifacts(
         opened = ndimage.grey_opening(filled, size=(3, 3))
         thin = filled - opened > 0.01
         h[thin] = opened[thin]
-    objects = np.nan_to_num(h, nan=0.0) > 0.005
     holes = _blobs(rng, shape, rng.uniform(1.0, 3.0), rng.uniform(0.0, hole_fraction) * objects.mean()) & objects
     h[holes] = np.nan
     return h

@@ -1,8 +1,10 @@
 """The training entry point behind `evonerf train`: Lightning fit, logs, checkpoints, metrics, pictures.
 
-`fit(config, data, out)` writes into `out`: `checkpoints/best.ckpt` (highest `val/top1_quality`) and
-`checkpoints/last.ckpt`, CSV logs (`logs/csv/`) and TensorBoard logs (`logs/tensorboard/`), `metrics.json`
-(the best checkpoint's validation metrics, throughput, wall time) and `val_<scene>.png` pictures.
+`fit(config, data, out)` writes into `out`: `checkpoints/best.ckpt` (highest `val/top1_quality`),
+`checkpoints/last.ckpt`, `checkpoints/radnet.ckpt` (the best, its confidence Platt-scaled on the validation
+split, plain: what to ship or pass to `--checkpoint`), `reliability.png`, CSV logs (`logs/csv/`) and
+TensorBoard logs (`logs/tensorboard/`), `metrics.json` (the best checkpoint's validation metrics, its
+calibration, throughput, wall time) and `val_<scene>.png` pictures.
 `evaluate(config, checkpoint, data, out)` scores any checkpoint on a dataset's validation split the same way.
 """
 
@@ -24,6 +26,7 @@ import configs
 import radnet
 from radnet.heightmap import HeightmapSpec
 from radnet.inference import predict, predict_maps
+from train.calibration import draw_reliability, expected_calibration_error, fit_platt
 from train.data import RadNetDataModule, SceneSamples, collate
 from train.dataset import read_index
 from train.module import RadNetModule
@@ -122,9 +125,35 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
         "wall_s": wall_s,
         "val": val,
     }
-    result["pictures"] = _pictures(best, datamodule.val_set, config, out)
+    result["calibration"] = _calibrate(module, tc, out)
+    result["checkpoint"] = "checkpoints/radnet.ckpt"
+    result["pictures"] = [
+        "reliability.png",
+        *_pictures(out / "checkpoints" / "radnet.ckpt", datamodule.val_set, config, out),
+    ]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _calibrate(module: RadNetModule, tc, out: Path) -> dict[str, float]:
+    """Platt-scale the best net's confidence on the validation scenes; save it plain as `checkpoints/radnet.ckpt`."""
+    arrays = module.validation_arrays
+    seen = arrays["has_object"]
+    logit, success = arrays["logit"][seen], arrays["quality"][seen] >= tc.success_quality
+    before = module.net.confidence(torch.from_numpy(logit)).numpy()
+    module.net.calibration = fit_platt(logit, success)
+    after = module.net.confidence(torch.from_numpy(logit)).numpy()
+    radnet.save(module.net, out / "checkpoints" / "radnet.ckpt")
+    curves = {"raw": before, "calibrated (in-sample)": after}
+    draw_reliability(out / "reliability.png", curves, success, title="validation scenes")
+    scale, bias = module.net.calibration
+    return {
+        "scale": scale,
+        "bias": bias,
+        "scenes": int(seen.sum()),
+        "ece_raw": expected_calibration_error(before, success),
+        "ece_calibrated_in_sample": expected_calibration_error(after, success),
+    }
 
 
 def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) -> dict[str, Any]:
@@ -163,7 +192,11 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
         "scenes": len(val_set),
         "val": {k.removeprefix("val/"): v for k, v in _plain(validated[0]).items()},
     }
-    result["pictures"] = _pictures(Path(checkpoint), val_set, config, out)
+    arrays = module.validation_arrays
+    seen = arrays["has_object"]
+    success = arrays["quality"][seen] >= tc.success_quality
+    draw_reliability(out / "reliability.png", {"confidence": arrays["confidence"][seen]}, success, title=str(data))
+    result["pictures"] = ["reliability.png", *_pictures(Path(checkpoint), val_set, config, out)]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
 

@@ -6,7 +6,8 @@ per-pixel target being the best quality among labels there; pixels with no label
 with no object are masked at inference). Rotation BCE: `rotation_batch_size` labelled pixels drawn from
 the step's heightmaps, their patch centres shifted by up to `rotation_shift_px` (Evo-NeRF C.3), over the
 bins that have a label. Optimiser: Adam with weight decay, learning rate × `lr_decay` after every epoch
-(Evo-NeRF C.3). Validation: `val/loss` and the metrics of `train.metrics` under `val/`; checkpoints are
+(Evo-NeRF C.3). Validation: `val/loss`, the metrics of `train.metrics`, the expected calibration error of
+the (calibrated) confidence and how many rotation bins the top-1 grasps use, under `val/`; checkpoints are
 chosen by `val/top1_quality`.
 """
 
@@ -22,6 +23,7 @@ from radnet.config import RadNetConfig
 from radnet.inference import extract_patches
 from radnet.model import RadNet, checkpoint_payload, weights_state
 from train import metrics
+from train.calibration import expected_calibration_error
 from train.config import TrainConfig
 
 __all__ = ["RadNetModule"]
@@ -45,6 +47,8 @@ class RadNetModule(L.LightningModule):
         self.seed = seed
         self.patch_generator = torch.Generator().manual_seed(seed)
         self._val: list[dict[str, np.ndarray]] = []
+        self.validation_arrays: dict[str, np.ndarray] = {}
+        """per-scene arrays of the last validation (top-1 logit, quality, bin, ...), for calibration"""
 
     def _location_loss(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         logits = self.net.location(batch["heightmap"])[:, 0]
@@ -92,7 +96,7 @@ class RadNetModule(L.LightningModule):
         loss_rot = self._rotation_loss(batch, 0, 0)
         B = len(batch["heightmap"])
         self.log("val/loss", loss_loc + self.train_config.rotation_loss_weight * loss_rot, batch_size=B)
-        centres, confidence, has_object = metrics.top1_pixels(logits, batch["mask"])
+        centres, _, has_object = metrics.top1_pixels(logits, batch["mask"])
         rot = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
         best_bin = rot.argmax(dim=1)
         b, v, u = centres.unbind(1)
@@ -100,10 +104,13 @@ class RadNetModule(L.LightningModule):
         quality = match[b, v, u, best_bin] * has_object
         self._val.append(
             {
-                "quality": quality.cpu().numpy(),
-                "confidence": (confidence * has_object).cpu().numpy(),
-                "baseline": metrics.random_baseline(match, batch["mask"]).cpu().numpy(),
-                "location_quality": (match[b, v, u].amax(dim=-1) * has_object).cpu().numpy(),
+                "quality": quality.float().cpu().numpy(),
+                "logit": logits[b, v, u].float().cpu().numpy(),
+                "confidence": (self.net.confidence(logits[b, v, u]) * has_object).float().cpu().numpy(),
+                "bin": best_bin.cpu().numpy(),
+                "has_object": has_object.cpu().numpy(),
+                "baseline": metrics.random_baseline(match, batch["mask"]).float().cpu().numpy(),
+                "location_quality": (match[b, v, u].amax(dim=-1) * has_object).float().cpu().numpy(),
             }
         )
 
@@ -112,6 +119,7 @@ class RadNetModule(L.LightningModule):
             return
         arrays = {k: np.concatenate([r[k] for r in self._val]) for k in self._val[0]}
         self._val = []
+        self.validation_arrays = arrays
         c = self.train_config
         values = metrics.summarize(
             arrays["quality"],
@@ -121,6 +129,8 @@ class RadNetModule(L.LightningModule):
             c.precision_thresholds,
             c.success_quality,
         )
+        values["ece"] = expected_calibration_error(arrays["confidence"], arrays["quality"] >= c.success_quality)
+        values["rotation_bins_chosen"] = float(len(np.unique(arrays["bin"][arrays["has_object"]])))
         for name, value in values.items():
             self.log(f"val/{name}", value, prog_bar=name == "top1_quality")
 
@@ -131,7 +141,7 @@ class RadNetModule(L.LightningModule):
         return {"optimizer": optimiser, "lr_scheduler": {"scheduler": schedule, "interval": "epoch"}}
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["radnet"] = checkpoint_payload(self.net.config)
+        checkpoint["radnet"] = checkpoint_payload(self.net.config, self.net.calibration)
         checkpoint["train_config"] = configs.to_dict(self.train_config)
         checkpoint["state_dict"] = weights_state(self.net, prefix="net.")
 

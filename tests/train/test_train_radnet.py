@@ -40,7 +40,13 @@ def test_training_beats_random_pixels(dataset, tmp_path):
     last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert last["epoch"] == TINY["train"]["epochs"] - 1  # the last epoch's weights, whether or not it was the best
     assert json.loads((tmp_path / "metrics.json").read_text())["val"]["top1_quality"] == val["top1_quality"]
-    assert len(list(tmp_path.glob("val_*.png"))) == 2
+    assert len(list(tmp_path.glob("val_*.png"))) == 2 and (tmp_path / "reliability.png").is_file()
+    import radnet
+
+    calibrated = radnet.load(tmp_path / "checkpoints" / "radnet.ckpt")
+    scale, bias = result["calibration"]["scale"], result["calibration"]["bias"]
+    assert calibrated.calibration == (scale, bias) != (1.0, 0.0) and scale >= 0
+    assert 0 < val["rotation_bins_chosen"] <= 8 and 0 <= val["ece"] <= 1
     assert list((tmp_path / "logs" / "csv").rglob("metrics.csv"))
     assert list((tmp_path / "logs" / "tensorboard").rglob("events.*"))
 
@@ -151,3 +157,38 @@ def test_validation_can_read_another_folder_and_heightmap(dataset, tmp_path):
         np.testing.assert_array_equal(data.val_set.scene(0).heightmap_m, arrays["heightmap_nerf"])
     with np.load(dataset / data.train_set.entries[0].file) as arrays:
         np.testing.assert_array_equal(data.train_set.scene(0).heightmap_m, arrays["heightmap_gt"])
+
+
+def test_platt_scaling_recovers_a_known_calibration_and_lowers_the_error():
+    from train.calibration import expected_calibration_error, fit_platt
+
+    rng = np.random.default_rng(0)
+    logits = rng.normal(0.0, 2.0, 4000)
+    success = rng.random(4000) < 1 / (1 + np.exp(-(0.5 * logits - 1.0)))  # an overconfident net
+    scale, bias = fit_platt(logits, success)
+    assert scale == pytest.approx(0.5, abs=0.08) and bias == pytest.approx(-1.0, abs=0.15)
+    raw = 1 / (1 + np.exp(-logits))
+    calibrated = 1 / (1 + np.exp(-(scale * logits + bias)))
+    assert expected_calibration_error(calibrated, success) < 0.03 < expected_calibration_error(raw, success)
+    # logits that rank failures above successes carry no signal: one constant confidence, the success rate
+    scale, bias = fit_platt(-np.abs(logits) * np.where(success, 1, -1), success)
+    assert scale == 0.0 and 1 / (1 + np.exp(-bias)) == pytest.approx(success.mean(), abs=0.01)
+
+
+def test_nerf_artifacts_haze_the_table_hole_objects_and_lose_thin_rims():
+    h = np.zeros((64, 64), dtype=np.float32)
+    h[10:30, 10:30] = 0.08  # a solid block
+    v, u = np.mgrid[:64, :64]
+    ring = np.abs(np.hypot(u - 45, v - 45) - 8) < 0.5  # a 1 px glass rim
+    h[ring] = 0.1
+    h[(np.hypot(u - 45, v - 45) < 7.5)] = 0.004  # the glass's bottom inside the rim
+    out = augment.nerf_artifacts(h, np.random.default_rng(1), fog_max_m=0.03, hole_fraction=0.3, rim_loss_prob=1.0)
+    seen = np.isfinite(out)
+    assert np.all(out[seen & ~ring] >= h[seen & ~ring] - 1e-6)  # haze only adds, away from rims
+    assert np.nanmax(out[h == 0]) <= 0.03 + 1e-6  # the haze stays below fog_max_m
+    assert np.nanmax(out[ring]) < 0.05  # the thin rim is lost
+    assert np.nanmin(out[12:28, 12:28]) >= 0.08 - 1e-6  # the block's inside keeps its height where seen
+    holes = ~seen
+    assert holes.any() and not holes[h == 0].any()  # holes only where an object was
+    again = augment.nerf_artifacts(h, np.random.default_rng(1), fog_max_m=0.03, hole_fraction=0.3, rim_loss_prob=1.0)
+    assert np.array_equal(np.isnan(out), np.isnan(again)) and np.array_equal(out[seen], again[seen])

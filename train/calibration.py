@@ -1,0 +1,95 @@
+"""Confidence that means what it says: Platt scaling of the top-1 logit, its calibration error and diagram.
+
+Rad-Net's confidence is the location net's probability at the chosen pixel. Trained on soft quality targets
+it estimates a pixel's label quality, not the chance that the chosen grasp succeeds, so it is refitted on
+validation scenes: confidence = sigmoid(a · logit + b), (a, b) maximising the likelihood of the top-1 grasps'
+successes (Platt 1999). Two parameters keep it from overfitting a few hundred scenes, and a > 0 keeps the
+ranking, so only what the confidence reads changes, never which grasp is chosen.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["fit_platt", "expected_calibration_error", "draw_reliability"]
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def fit_platt(logits: np.ndarray, success: np.ndarray, steps: int = 50) -> tuple[float, float]:
+    """(a, b) of sigmoid(a · logit + b) maximising the likelihood of `success`, by Newton's method.
+
+    Platt's smoothed targets ((n₊ + 1) / (n₊ + 2) and 1 / (n₋ + 2)) keep the fit finite when the scenes are
+    separable. A fit that would reverse the ranking (a ≤ 0: the logits carry no signal) gives a = 0: one
+    constant confidence, the success rate.
+    """
+    z = np.asarray(logits, dtype=np.float64)
+    y = np.asarray(success, dtype=bool)
+    if z.shape != y.shape or z.ndim != 1 or len(z) == 0:
+        raise ValueError(f"logits {z.shape} and success {y.shape} must be equal, non-empty 1-D arrays")
+    positives, negatives = int(y.sum()), int((~y).sum())
+    target = np.where(y, (positives + 1) / (positives + 2), 1 / (negatives + 2))
+    X = np.stack([z, np.ones_like(z)], axis=1)
+    w = np.array([1.0, 0.0])
+    for _ in range(steps):
+        p = _sigmoid(X @ w)
+        gradient = X.T @ (p - target)
+        hessian = (X * (p * (1 - p))[:, None]).T @ X + 1e-9 * np.eye(2)
+        step = np.linalg.solve(hessian, gradient)
+        w -= step
+        if np.abs(step).max() < 1e-10:
+            break
+    if w[0] <= 0:
+        rate = float(np.clip(target.mean(), 1e-6, 1 - 1e-6))
+        return 0.0, float(np.log(rate / (1 - rate)))
+    return float(w[0]), float(w[1])
+
+
+def expected_calibration_error(confidence: np.ndarray, success: np.ndarray, bins: int = 10) -> float:
+    """Σ over equal-width confidence bins of (share of scenes) × |mean confidence − success rate|."""
+    c = np.asarray(confidence, dtype=np.float64)
+    y = np.asarray(success, dtype=np.float64)
+    which = np.minimum((c * bins).astype(int), bins - 1)
+    error = 0.0
+    for b in range(bins):
+        inside = which == b
+        if inside.any():
+            error += inside.mean() * abs(c[inside].mean() - y[inside].mean())
+    return float(error)
+
+
+def draw_reliability(
+    path: str | Path, curves: dict[str, np.ndarray], success: np.ndarray, bins: int = 10, title: str = ""
+) -> Path:
+    """A reliability diagram: success rate against mean confidence per bin, one line per confidence in `curves`."""
+    y = np.asarray(success, dtype=np.float64)
+    fig, (ax, hist) = plt.subplots(2, 1, figsize=(4.5, 5.5), height_ratios=(3, 1), sharex=True)
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="perfectly calibrated")
+    for name, confidence in curves.items():
+        c = np.asarray(confidence, dtype=np.float64)
+        which = np.minimum((c * bins).astype(int), bins - 1)
+        used = [b for b in range(bins) if (which == b).any()]
+        ece = expected_calibration_error(c, y, bins)
+        ax.plot(
+            [c[which == b].mean() for b in used],
+            [y[which == b].mean() for b in used],
+            marker="o",
+            label=f"{name} (ECE {ece:.3f})",
+        )
+        hist.hist(c, bins=bins, range=(0, 1), histtype="step", label=name)
+    ax.set(ylabel="top-1 success rate", xlim=(0, 1), ylim=(0, 1), title=title or "Rad-Net confidence")
+    ax.legend(fontsize=8, loc="upper left")
+    hist.set(xlabel="confidence of the top-1 grasp", ylabel="scenes")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
