@@ -1,7 +1,10 @@
 """Dataset generation speed: seconds per stage of a scene and scenes per hour on this machine.
 
-Generates `--scenes` scenes of the preset (cpu by default: 24 views, 1000 NeRF steps) into a
-temporary folder with `--workers` local processes. Usage: python -m bench.dataset [--scenes 2]
+Generates `--scenes` scenes of the preset (cpu by default: 24 views, 1000 NeRF steps) into a temporary
+folder with `--workers` local processes, twice with one label cache: `cold` labels every library mesh
+and pose the scenes need (a cache from `--label-cache` may already hold them), `warm` is the same scenes
+again, where every label is read back — the rate of a long run once its library is labelled.
+Usage: python -m bench.dataset [--scenes 2] [--depth-source gt] [--label-cache DIR]
 Prints one JSON object.
 """
 
@@ -12,10 +15,25 @@ import json
 import os
 import tempfile
 import time
+from pathlib import Path
 
 import configs
 from datasets.generate import generate
 from evonerf.config import Config
+
+
+def _run(root: Path, scenes: int, config, workers: int) -> dict:
+    start = time.perf_counter()
+    stats = generate(root, scenes, config, workers=workers, progress=False)
+    wall = time.perf_counter() - start
+    return {
+        "seconds_per_stage": stats["seconds_per_stage"],
+        "seconds_per_scene": round(sum(stats["seconds_per_stage"].values()), 3),
+        "scenes_per_hour": round(3600 * stats["counts"]["ok"] / wall, 1),
+        "failed": stats["counts"]["failed"],
+        "wall_s": round(wall, 1),
+        "labels": stats["labels"],
+    }
 
 
 def main() -> None:
@@ -24,28 +42,16 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--preset", default="cpu")
     parser.add_argument("--depth-source", choices=("nerf", "gt"), default="nerf")
+    parser.add_argument("--label-cache", default="", help="label cache to use (default: a new, empty one)")
     args = parser.parse_args()
-    config = configs.resolve(Config, args.preset, {"dataset": {"depth_source": args.depth_source}})
     with tempfile.TemporaryDirectory(prefix="evonerf_bench_dataset_") as root:
-        start = time.perf_counter()
-        stats = generate(root, args.scenes, config, workers=args.workers, progress=False)
-        wall = time.perf_counter() - start
-    print(
-        json.dumps(
-            {
-                "seconds_per_stage": stats["seconds_per_stage"],
-                "seconds_per_scene": round(sum(stats["seconds_per_stage"].values()), 2),
-                "scenes_per_hour": round(3600 * stats["counts"]["ok"] / wall, 2),
-                "scenes": args.scenes,
-                "failed": stats["counts"]["failed"],
-                "workers": args.workers,
-                "wall_s": round(wall, 1),
-                "labels": stats["labels"],
-                "preset": args.preset,
-                "depth_source": args.depth_source,
-            }
-        )
-    )
+        cache = args.label_cache or str(Path(root) / "labels")
+        overrides = {"dataset": {"depth_source": args.depth_source, "label_cache": cache}}
+        config = configs.resolve(Config, args.preset, overrides)
+        cold = _run(Path(root) / "cold", args.scenes, config, args.workers)
+        warm = _run(Path(root) / "warm", args.scenes, config, args.workers)
+    result = {"cold": cold, "warm": warm, "scenes": args.scenes, "workers": args.workers}
+    print(json.dumps({**result, "preset": args.preset, "depth_source": args.depth_source}))
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["fit_platt", "expected_calibration_error", "draw_reliability"]
+__all__ = ["fit_platt", "expected_calibration_error", "draw_reliability", "threshold_curve", "draw_threshold_curve"]
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -88,6 +88,34 @@ def draw_reliability(
     ax.set(ylabel="top-1 success rate", xlim=(0, 1), ylim=(0, 1), title=title or "Rad-Net confidence")
     ax.legend(fontsize=8, loc="upper left")
     hist.set(xlabel="confidence of the top-1 grasp", ylabel="scenes")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def threshold_curve(confidence: np.ndarray, success: np.ndarray, thresholds: np.ndarray | None = None) -> dict:
+    """Per threshold t: `coverage` (share of scenes whose top-1 confidence ≥ t) and `precision` (their success
+    rate, NaN where none): what an early stop at confidence t would act on, and how often it is right."""
+    c = np.asarray(confidence, dtype=np.float64)
+    y = np.asarray(success, dtype=bool)
+    t = np.linspace(0.0, 0.95, 20) if thresholds is None else np.asarray(thresholds, dtype=np.float64)
+    sure = c[None, :] >= t[:, None]
+    count = sure.sum(axis=1)
+    precision = np.where(count > 0, (sure & y[None, :]).sum(axis=1) / np.maximum(count, 1), np.nan)
+    return {"threshold": t, "coverage": count / max(len(c), 1), "precision": precision}
+
+
+def draw_threshold_curve(path: str | Path, confidence: np.ndarray, success: np.ndarray, chosen: float) -> Path:
+    """Precision and coverage of the top-1 grasp against the confidence threshold, `chosen` marked."""
+    curve = threshold_curve(confidence, success)
+    fig, ax = plt.subplots(figsize=(4.5, 3.5))
+    ax.plot(curve["threshold"], curve["precision"], marker="o", ms=3, label="precision (success rate)")
+    ax.plot(curve["threshold"], curve["coverage"], marker="s", ms=3, label="coverage (scenes that stop)")
+    ax.axvline(chosen, color="0.4", ls="--", lw=1, label=f"declutter.early_stop_confidence = {chosen:g}")
+    ax.set(xlabel="confidence threshold", ylim=(0, 1.02), title="early stop: top-1 grasps above a threshold")
+    ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
@@ -26,7 +27,13 @@ import configs
 import radnet
 from radnet.heightmap import HeightmapSpec
 from radnet.inference import predict, predict_maps
-from train.calibration import draw_reliability, expected_calibration_error, fit_platt
+from train.calibration import (
+    draw_reliability,
+    draw_threshold_curve,
+    expected_calibration_error,
+    fit_platt,
+    threshold_curve,
+)
 from train.data import RadNetDataModule, SceneSamples, collate
 from train.dataset import read_index
 from train.module import RadNetModule
@@ -195,8 +202,13 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
     arrays = module.validation_arrays
     seen = arrays["has_object"]
     success = arrays["quality"][seen] >= tc.success_quality
-    draw_reliability(out / "reliability.png", {"confidence": arrays["confidence"][seen]}, success, title=str(data))
-    result["pictures"] = ["reliability.png", *_pictures(Path(checkpoint), val_set, config, out)]
+    confidence = arrays["confidence"][seen]
+    curve = threshold_curve(confidence, success)
+    result["early_stop_curve"] = {k: [None if np.isnan(x) else round(float(x), 4) for x in v] for k, v in curve.items()}
+    draw_reliability(out / "reliability.png", {"confidence": confidence}, success, title=str(data))
+    draw_threshold_curve(out / "early_stop.png", confidence, success, config.declutter.early_stop_confidence)
+    pictures = _pictures(Path(checkpoint), val_set, config, out)
+    result["pictures"] = ["reliability.png", "early_stop.png", *pictures]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
 

@@ -51,9 +51,10 @@ def test_training_beats_random_pixels(dataset, tmp_path):
     assert list((tmp_path / "logs" / "tensorboard").rglob("events.*"))
 
 
-def test_cli_train_then_predict(dataset, tmp_path, capsys):
+def test_cli_train_then_predict(dataset, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a relative --out (it once failed at the end, on best.relative_to(out))
     run = tmp_path / "run"
-    argv = ["train", "--data", str(dataset), "--out", str(run), "--no-progress", "--train.epochs", "1"]
+    argv = ["train", "--data", str(dataset), "--out", "run", "--no-progress", "--train.epochs", "1"]
     argv += [
         "--radnet.location-widths",
         "[2, 2]",
@@ -71,6 +72,10 @@ def test_cli_train_then_predict(dataset, tmp_path, capsys):
     scored = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     assert scored["scenes"] == fitted["val_scenes"]
     assert scored["val"]["top1_quality"] == pytest.approx(fitted["val"]["top1_quality"], abs=1e-6)
+    assert {"reliability.png", "early_stop.png"} <= set(scored["pictures"])
+    assert all((tmp_path / "eval" / name).is_file() for name in scored["pictures"])
+    curve = scored["early_stop_curve"]
+    assert curve["coverage"][0] == 1.0 and all(a >= b for a, b in zip(curve["coverage"], curve["coverage"][1:]))
     heightmap = np.load(dataset / "scenes" / "000040.npz")["heightmap_nerf"]
     np.save(tmp_path / "h.npy", heightmap)
     out = tmp_path / "pred"
