@@ -124,19 +124,21 @@ def predict(
     net.eval()
     filled = fill_heightmap(h, config.max_height_m)
     x = torch.from_numpy(filled)[None, None].to(_device(net))
-    prob = net.confidence(net.location(x))[0, 0].cpu().numpy()
-    score = np.where(object_mask(h, config.object_min_height_m), prob, -np.inf)
+    logits = net.location(x)
+    logit = logits[0, 0].cpu().numpy()  # ranks the peaks; the confidence is the calibrated probability
+    prob = net.confidence(logits)[0, 0].cpu().numpy()
+    score = np.where(object_mask(h, config.object_min_height_m), logit, -np.inf)
     peaks = nms_peaks(score, k * config.peaks_per_grasp, config.nms_radius_px)
     if not peaks:
         net.train(was_training)
         return []
     centres = torch.tensor([(0, v, u) for v, u in peaks], dtype=torch.int64, device=x.device)
-    logits = net.rotation(extract_patches(x, centres, net.config.patch_px)).cpu().numpy()
+    angle_logits = net.rotation(extract_patches(x, centres, net.config.patch_px)).cpu().numpy()
     net.train(was_training)
     angles = groups.bin_angles(net.bins)
     spec = HeightmapSpec(h.shape[0], metres_per_px, centre_xy)
     vs, us = np.array(peaks, dtype=np.float64).T
-    theta = angles[np.argmax(logits, axis=1)] % math.pi
+    theta = angles[np.argmax(angle_logits, axis=1)] % math.pi
     fitted = fit_top_down(h, spec, us, vs, theta, gripper or GripperConfig(), fit)
     grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]

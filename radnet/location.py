@@ -8,6 +8,8 @@ pixel grid maps onto itself). Anti-aliased `BlurPool` halvings instead of 2×2 m
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from e2cnn import nn as enn
@@ -52,7 +54,12 @@ class LocationNet(nn.Module):
         # 1×1 conv to one regular field, then max over the group: an invariant map. (A direct 1×1 conv to
         # the trivial field hits an e2cnn bug with torch ≥ 2: a single-element basis breaks masked_fill.)
         head_type = groups.regular_type(order, 1)
-        self.head = enn.SequentialModule(conv(types[0], head_type, 1, bias=True), enn.GroupPooling(head_type))
+        head = conv(types[0], head_type, 1, bias=True)
+        with torch.no_grad():  # start near the prior, not confidently wrong (see RadNetConfig.location_prior)
+            head.weights.mul_(0.01)
+            p = config.location_prior
+            head.bias.fill_(math.log(p / (1 - p)) / float(head.bias_expansion.mean()))
+        self.head = enn.SequentialModule(head, enn.GroupPooling(head_type))
         self.equivariant = True
 
     @property

@@ -76,7 +76,8 @@ class RadNet(nn.Module):
         return self.location_net(heightmaps / self.config.height_scale_m)
 
     def confidence(self, logits: torch.Tensor) -> torch.Tensor:
-        """Calibrated success probability of location logits (same order as the logits: scale > 0)."""
+        """Calibrated success probability of location logits (scale ≥ 0: never reverses their order; rank by the
+        logits, which a scale of 0 — logits without signal on validation — flattens to one value)."""
         scale, bias = self.calibration
         return torch.sigmoid(logits * scale + bias)
 
@@ -182,8 +183,8 @@ def load(checkpoint: str | Path | dict | None = None, map_location: str | torch.
     except (ValueError, AssertionError) as error:
         raise InputError(f"{name}: its architecture config {dataclasses.asdict(config)} is invalid ({error})") from None
     calibration = meta.get("calibration", (1.0, 0.0))
-    if not (isinstance(calibration, (list, tuple)) and len(calibration) == 2 and float(calibration[0]) > 0):
-        raise InputError(f"{name}: its confidence calibration {calibration!r} is not [scale > 0, bias]")
+    if not (isinstance(calibration, (list, tuple)) and len(calibration) == 2 and float(calibration[0]) >= 0):
+        raise InputError(f"{name}: its confidence calibration {calibration!r} is not [scale >= 0, bias]")
     net.calibration = (float(calibration[0]), float(calibration[1]))
     net.train()  # drop cached filters so the keys match the stored weights
     try:

@@ -119,7 +119,7 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
         if checkpoints.best_model_path
         else out / "checkpoints" / "last.ckpt"
     )
-    validated = trainer.validate(module, datamodule=datamodule, ckpt_path=str(best), verbose=False)
+    validated = _validator(config).validate(module, datamodule=datamodule, ckpt_path=str(best), verbose=False)
     val = {k.removeprefix("val/"): v for k, v in _plain(validated[0]).items()}
     result = {
         "preset": preset,
@@ -140,6 +140,14 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     ]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _validator(config) -> L.Trainer:
+    """A trainer that validates in float32 on one device: the figures reported are those of inference."""
+    accelerator = "gpu" if str(config.device).startswith("cuda") else "cpu"
+    return L.Trainer(
+        accelerator=accelerator, devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
+    )
 
 
 def _calibrate(module: RadNetModule, tc, out: Path) -> dict[str, float]:
@@ -187,10 +195,7 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
         tc.val_heightmap_key,
     )
     loader = torch.utils.data.DataLoader(val_set, batch_size=tc.location_batch_size, collate_fn=collate)
-    trainer = L.Trainer(
-        accelerator="cpu", devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
-    )
-    validated = trainer.validate(module, dataloaders=loader, verbose=False)
+    validated = _validator(config).validate(module, dataloaders=loader, verbose=False)
     result = {
         "checkpoint": str(checkpoint),
         "data": str(data),
