@@ -55,5 +55,8 @@ class PredictConfig:
     """pixels lower than this above the table are not objects and never grasped, metres — our choice"""
     max_height_m: float = 0.35
     """heights above this are clipped to it (floaters), metres — 0.35, Evo-NeRF C.1"""
+    workspace_half_m: float = 0.26
+    """grasps only where objects can be: centres within ± this of the heightmap centre in x and y, metres —
+    Evo-NeRF B's ±0.2 m placement range plus 6 cm for half an object (the NeRF's fog gathers at the edges)"""
     peaks_per_grasp: int = 4
     """location peaks fitted per grasp asked for; peaks the hand cannot take are skipped — our choice"""

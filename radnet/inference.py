@@ -127,7 +127,12 @@ def predict(
     logits = net.location(x)
     logit = logits[0, 0].cpu().numpy()  # ranks the peaks; the confidence is the calibrated probability
     prob = net.confidence(logits)[0, 0].cpu().numpy()
-    score = np.where(object_mask(h, config.object_min_height_m), logit, -np.inf)
+    spec = HeightmapSpec(h.shape[0], metres_per_px, centre_xy)
+    x_m, y_m = spec.pixel_centres_world()
+    inside = (np.abs(x_m - centre_xy[0]) <= config.workspace_half_m) & (
+        np.abs(y_m - centre_xy[1]) <= config.workspace_half_m
+    )
+    score = np.where(object_mask(h, config.object_min_height_m) & inside, logit, -np.inf)
     peaks = nms_peaks(score, k * config.peaks_per_grasp, config.nms_radius_px)
     if not peaks:
         net.train(was_training)
@@ -136,7 +141,6 @@ def predict(
     angle_logits = net.rotation(extract_patches(x, centres, net.config.patch_px)).cpu().numpy()
     net.train(was_training)
     angles = groups.bin_angles(net.bins)
-    spec = HeightmapSpec(h.shape[0], metres_per_px, centre_xy)
     vs, us = np.array(peaks, dtype=np.float64).T
     theta = angles[np.argmax(angle_logits, axis=1)] % math.pi
     fitted = fit_top_down(h, spec, us, vs, theta, gripper or GripperConfig(), fit)
@@ -148,10 +152,22 @@ def _device(net: torch.nn.Module) -> torch.device:
     return next(net.parameters()).device
 
 
+MAX_PLAUSIBLE_HEIGHT_M = 1.0
+"""no tabletop scene reaches a metre above the table: heights beyond it are in other units (millimetres)"""
+
+
 def _check(heightmap_m: np.ndarray, net: RadNet) -> np.ndarray:
     h = np.asarray(heightmap_m, dtype=np.float32)
     if h.ndim != 2 or h.shape[0] != h.shape[1]:
         raise InputError(f"heightmap must be a square (S, S) array of heights in metres, got shape {h.shape}")
     if h.shape[0] % net.multiple_px:
         raise InputError(f"heightmap side {h.shape[0]} px is not a multiple of {net.multiple_px} (the U-Net depth)")
+    if not np.isfinite(h).any():
+        raise InputError("heightmap has no finite height: nothing was seen (NaN everywhere)")
+    top = float(h[np.isfinite(h)].max())
+    if top > MAX_PLAUSIBLE_HEIGHT_M:
+        raise InputError(
+            f"heightmap reaches {top:.4g} above the table; heights must be in metres above the table "
+            f"(a glass stands about 0.1 m; millimetres would read {top:.0f} mm)"
+        )
     return h

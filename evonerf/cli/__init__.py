@@ -8,10 +8,13 @@ optionally `PRESET_LAYERS`: shipped presets laid over --preset for that command 
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import logging
 import sys
+import traceback
 import typing
+from pathlib import Path
 
 import configs
 from configs import InputError
@@ -75,9 +78,27 @@ def config_from_args(args: argparse.Namespace, layers: tuple[str, ...] = ()) -> 
     return configs.from_dict(Config, configs.merge(data, overrides))
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a "did you mean" for unknown options, as config files get (`configs.from_dict`)."""
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, unknown = self.parse_known_args(args, namespace)
+        if unknown:
+            known = getattr(parsed, "known_options", None) or [s for a in self._actions for s in a.option_strings]
+            hints = []
+            for word in unknown:
+                close = difflib.get_close_matches(word.split("=")[0], known, n=1) if word.startswith("--") else []
+                hints += [f"; did you mean {close[0]}?"] if close else []
+            self.error(f"unrecognized arguments: {' '.join(unknown)}{''.join(hints)}")
+        return parsed
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="evonerf", description="Grasp glassware from RGB: evolving NeRF + Rad-Net.")
+    from evonerf import __version__
+
+    parser = _Parser(prog="evonerf", description="Grasp glassware from RGB: evolving NeRF + Rad-Net.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--version", action="version", version=f"evonerf {__version__}")
     tree = {(): parser.add_subparsers(title="commands", metavar="COMMAND", required=True)}
     for module_name in COMMANDS:
         module = importlib.import_module(module_name)
@@ -90,21 +111,66 @@ def build_parser() -> argparse.ArgumentParser:
         sub = tree[tuple(groups)].add_parser(leaf, help=module.HELP, description=module.HELP)
         module.add_arguments(sub)
         add_config_options(sub, module.SECTIONS)
-        sub.set_defaults(command=module)
+        sub.set_defaults(command=module, known_options=[s for a in sub._actions for s in a.option_strings])
     return parser
 
 
+def _log_handler(args: argparse.Namespace) -> logging.FileHandler | None:
+    """A handler keeping everything logged in `evonerf.log` in the command's --out folder (beside a file --out)."""
+    out = getattr(args, "out", None)
+    if out is None:
+        return None
+    out = Path(out)
+    folder = out.parent if out.suffix else out
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(folder / "evonerf.log")
+    except OSError:
+        return None
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    return handler
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; every failure ends in one sentence on stderr and an exit code, never a traceback.
+
+    2: bad input (the sentence says which and what to do); 130: interrupted (rerun the command to resume);
+    1: an internal error (its traceback is in the log file).
+    """
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
+    handler = _log_handler(args)
+    if handler is not None:
+        logging.getLogger().addHandler(handler)
+    try:
+        return _run(args, Path(handler.baseFilename) if handler else None)
+    finally:
+        if handler is not None:
+            logging.getLogger().removeHandler(handler)
+            handler.close()
+
+
+def _run(args: argparse.Namespace, log_file: Path | None) -> int:
     try:
         config = config_from_args(args, getattr(args.command, "PRESET_LAYERS", ()))
         args.command.run(args, config)
     except (InputError, FileNotFoundError) as error:
         print(f"evonerf: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("evonerf: interrupted; what was finished is kept — rerun the same command to resume", file=sys.stderr)
+        return 130
+    except Exception as error:  # a bug, not the user's input: say so, and keep the traceback in the log
+        if log_file is not None:
+            with open(log_file, "a") as log:
+                traceback.print_exc(file=log)
+        if args.verbose:
+            traceback.print_exc()
+        where = f"; the traceback is in {log_file}" if log_file else "; rerun with -v for the traceback"
+        print(f"evonerf: internal error ({type(error).__name__}: {error}){where}", file=sys.stderr)
+        return 1
     return 0
 
 

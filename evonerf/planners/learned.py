@@ -43,6 +43,8 @@ class RadNetPlanner:
     def plan(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> tuple[list[TopDownGrasp], np.ndarray]:
         """Rad-Net's `k` best grasps of a heightmap (see `Planner.plan`); scores = confidences."""
         heightmap_m = spec.check(heightmap_m)
+        if not np.isfinite(heightmap_m).any():  # nothing seen yet (a fresh NeRF): nothing to grasp
+            return [], np.zeros(0, dtype=np.float32)
         grasps = predict(
             self.net,
             heightmap_m,

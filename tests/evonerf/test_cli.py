@@ -84,3 +84,37 @@ def test_bad_config_is_one_clear_message(tmp_path):
         text=True,
     )
     assert wrong_type.returncode != 0 and "Traceback" not in wrong_type.stderr
+
+
+def test_version_and_did_you_mean_on_the_command_line(capsys):
+    from evonerf import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"evonerf {__version__}"
+    with pytest.raises(SystemExit) as exit_:
+        main(["scene", "render", "--out", "x", "--render.sppp", "3"])
+    assert exit_.value.code == 2
+    assert "unrecognized arguments: --render.sppp 3; did you mean --render.spp?" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "failure, code, message",
+    [
+        (KeyboardInterrupt(), 130, "interrupted; what was finished is kept — rerun the same command to resume"),
+        (RuntimeError("a bug"), 1, "internal error (RuntimeError: a bug); the traceback is in"),
+    ],
+)
+def test_every_failure_is_one_sentence_and_an_exit_code(tmp_path, capsys, monkeypatch, failure, code, message):
+    import evonerf.cli.scene
+
+    def fail(args, config):
+        raise failure
+
+    monkeypatch.setattr(evonerf.cli.scene, "run", fail)
+    assert main(["scene", "render", "--out", str(tmp_path / "run")]) == code
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    log = (tmp_path / "run" / "evonerf.log").read_text()
+    if code == 1:  # the traceback is kept where the message says
+        assert str(tmp_path / "run" / "evonerf.log") in err and "Traceback" in log and "a bug" in log

@@ -57,7 +57,24 @@ def test_predict_returns_world_grasps_on_objects_only(net):
         assert g.z == pytest.approx(0.044 + 0.01)
         assert 0.015 <= g.width <= 0.03  # across the 2 cm block, a pixel either way
     assert [g.confidence for g in grasps] == sorted((g.confidence for g in grasps), reverse=True)
-    assert radnet.predict(net, np.full((32, 32), np.nan, dtype=np.float32), 0.01) == []
+
+
+def test_predict_grasps_only_inside_the_workspace(net):
+    h = np.zeros((64, 64), dtype=np.float32)
+    h[30:32, 1:3] = 0.08  # a block at x = -0.30 m: outside the ±0.26 m where objects can be (fog gathers there)
+    assert radnet.predict(net, h, 0.01, k=3) == []
+    h[30:32, 40:42] = 0.08  # and one at x = +0.09 m
+    grasps = radnet.predict(net, h, 0.01, k=3)
+    assert grasps and all(abs(g.x) <= PredictConfig().workspace_half_m for g in grasps)
+
+
+def test_predict_refuses_heightmaps_that_are_not_metric_heights(net):
+    with pytest.raises(InputError, match="nothing was seen"):
+        radnet.predict(net, np.full((32, 32), np.nan, dtype=np.float32), 0.01)
+    millimetres = np.zeros((32, 32), dtype=np.float32)
+    millimetres[8:10, 20:22] = 80.0
+    with pytest.raises(InputError, match="must be in metres above the table"):
+        radnet.predict(net, millimetres, 0.01)
 
 
 def test_predict_errors(net):
