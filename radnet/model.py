@@ -163,7 +163,11 @@ def load(checkpoint: str | Path | dict | None = None, map_location: str | torch.
         try:
             checkpoint = torch.load(path, map_location=map_location, weights_only=True)
         except Exception as error:  # torch raises many types for a corrupt file
-            raise InputError(f"checkpoint {path} cannot be read ({type(error).__name__}: {error})") from None
+            # torch's own text is advice about weights_only, which a damaged file does not need
+            raise InputError(
+                f"checkpoint {path} cannot be read as a torch checkpoint ({type(error).__name__}): it is damaged, "
+                "truncated or another kind of file"
+            ) from None
     if not isinstance(checkpoint, dict) or "radnet" not in checkpoint or "state_dict" not in checkpoint:
         raise InputError(f"{name} is not a Rad-Net checkpoint (no 'radnet' architecture entry or no 'state_dict')")
     meta = checkpoint["radnet"]

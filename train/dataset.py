@@ -104,7 +104,12 @@ def read_index(root: str | Path, split: str | None = None) -> list[SceneEntry]:
         log.info("%s: %d index lines are not complete scenes (status != %r) and are not used", root, skipped, "ok")
     if not entries:
         where = f" in split '{split}'" if split is not None else ""
-        raise InputError(f"dataset {root} has no complete scenes{where}")
+        hint = (
+            " (validate on its train split with --train.val-split train, or on another dataset with --train.val-data)"
+            if split == "test"
+            else ""
+        )
+        raise InputError(f"dataset {root} has no complete scenes{where}{hint}")
     return entries
 
 
@@ -124,7 +129,11 @@ def load_scene(root: str | Path, entry: SceneEntry, heightmap_key: str = "height
         raise InputError(f"scene file {path} cannot be read ({type(error).__name__}: {error})") from None
     for key in (heightmap_key, "grasps", "quality"):
         if key not in arrays:
-            raise InputError(f"scene file {path} has no array '{key}'")
+            hint = ""
+            if key.startswith("heightmap"):
+                others = sorted(k for k in arrays if k.startswith("heightmap"))
+                hint = f" (it has {', '.join(others)}: choose one with --train.heightmap-key)" if others else ""
+            raise InputError(f"scene file {path} has no array '{key}'{hint}")
     heightmap = arrays[heightmap_key].astype(np.float32)
     grasps = arrays["grasps"].astype(np.float32)
     if grasps.size == 0:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import configs
+from configs import InputError
 from evonerf.config import Config
 
 COMMAND = ("dataset", "grasps")
@@ -105,6 +106,13 @@ def run(args: argparse.Namespace, config: Config) -> None:
     start = time.perf_counter()
     labels = label_object(mesh, rng, config.grasps, progress=not args.no_progress)
     seconds = time.perf_counter() - start
+    if len(labels) == 0:
+        n_poses = len(stable_poses(mesh, config.grasps.n_stable_poses)[0])
+        raise InputError(
+            f"{name}: none of its {n_poses} stable poses has a grasp the gripper reaches "
+            f"(stroke {1000 * config.grasps.gripper.max_width_m:.0f} mm, extents "
+            f"{' x '.join(f'{1000 * e:.0f}' for e in mesh.extents)} mm); try a wider gripper (--config panda)"
+        )
     # Coverage: which stable poses have a vertical grasp, labelled as the planners execute it, that holds.
     top = label_object(mesh, rng, config.grasps, top_down_metres_per_px=config.heightmap.metres_per_px)
     top_by_pose = {p.pose_index: p.quality for p in top.poses}

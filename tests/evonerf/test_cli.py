@@ -118,3 +118,14 @@ def test_every_failure_is_one_sentence_and_an_exit_code(tmp_path, capsys, monkey
     log = (tmp_path / "run" / "evonerf.log").read_text()
     if code == 1:  # the traceback is kept where the message says
         assert str(tmp_path / "run" / "evonerf.log") in err and "Traceback" in log and "a bug" in log
+
+
+def test_dataset_grasps_says_why_an_object_has_no_grasp(tmp_path, capsys):
+    import trimesh
+
+    trimesh.creation.box((0.06, 0.06, 0.06)).export(tmp_path / "box.stl")
+    argv = ["dataset", "grasps", "--mesh", str(tmp_path / "box.stl"), "--out", str(tmp_path / "g"), "--no-progress"]
+    assert main([*argv, "--grasps.n-grasps-per-pose", "20"]) == 2
+    err = capsys.readouterr().err
+    assert "box: none of its 6 stable poses has a grasp the gripper reaches (stroke 50 mm" in err
+    assert "60 x 60 x 60 mm" in err

@@ -118,6 +118,26 @@ def test_empty_and_broken_datasets_are_clear_errors(tmp_path, dataset):
         read_index(dataset, "nope")
 
 
+def test_errors_name_the_option_that_fixes_them(tmp_path, capsys):
+    only_train = write_fixture_dataset(tmp_path / "data", n_train=4, n_val=0, seed=1)
+    argv = ["train", "--data", str(only_train), "--out", str(tmp_path / "run"), "--no-progress"]
+    assert main(argv) == 2
+    assert "split 'test' (validate on its train split with --train.val-split train" in capsys.readouterr().err
+    assert main([*argv, "--train.val-split", "train", "--train.heightmap-key", "heightmap_rgbd"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "has no array 'heightmap_rgbd' (it has heightmap_gt, heightmap_nerf: choose one with --train.heightmap-key)"
+        in err
+    )
+    corrupt = tmp_path / "corrupt.ckpt"
+    corrupt.write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError) as error:
+        import radnet
+
+        radnet.load(corrupt)
+    assert "cannot be read" in str(error.value) and "weights_only" not in str(error.value)
+
+
 def test_affine_moves_labels_with_the_image():
     h = np.zeros((32, 32), dtype=np.float32)
     h[10, 20] = 1.0
