@@ -25,6 +25,7 @@ from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
 import configs
 import radnet
+from configs import InputError
 from radnet.heightmap import HeightmapSpec
 from radnet.inference import predict, predict_maps
 from train.calibration import (
@@ -85,8 +86,12 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     Returns:
         the contents written to `metrics.json`.
 
+    A run folder that holds `checkpoints/last.ckpt` (a killed or shorter run) is resumed from it: rerun the
+    same command, with more `train.epochs` to train longer.
+
     Raises:
-        InputError: the dataset is missing, malformed or has an empty split.
+        InputError: the dataset is missing, malformed or has an empty split, or `out` holds a run of another
+            architecture.
     """
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -111,8 +116,9 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
         num_sanity_val_steps=0,
         deterministic=False,
     )
+    resume = _resumable(out / "checkpoints" / "last.ckpt", config.radnet)
     start = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule)
+    trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
     wall_s = time.perf_counter() - start
     best = (
         Path(checkpoints.best_model_path).resolve()
@@ -140,6 +146,17 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     ]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _resumable(last: Path, net_config) -> str | None:
+    """`last` if a killed run of this architecture left it (training goes on from its epoch), else None."""
+    if not last.is_file():
+        return None
+    saved = torch.load(last, map_location="cpu", weights_only=False)
+    if saved.get("radnet", {}).get("config") != configs.to_dict(net_config):
+        raise InputError(f"{last} is a run of another Rad-Net architecture; use a new --out")
+    log.info("resuming from %s (epoch %d done)", last, saved.get("epoch", -1) + 1)
+    return str(last)
 
 
 def _validator(config) -> L.Trainer:

@@ -47,6 +47,14 @@ def test_training_beats_random_pixels(dataset, tmp_path):
     scale, bias = result["calibration"]["scale"], result["calibration"]["bias"]
     assert calibrated.calibration == (scale, bias) != (1.0, 0.0) and scale >= 0
     assert 0 < val["rotation_bins_chosen"] <= 8 and 0 <= val["ece"] <= 1
+    # rerun with more epochs: it goes on from last.ckpt instead of starting again
+    longer = configs.from_dict(Config, configs.merge(TINY, {"train": {"epochs": TINY["train"]["epochs"] + 1}}))
+    again = fit(longer, dataset, tmp_path, preset="test", progress=False)
+    last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert last["epoch"] == TINY["train"]["epochs"] and again["epochs"] == TINY["train"]["epochs"] + 1
+    other = configs.from_dict(Config, configs.merge(TINY, {"radnet": {"patch_px": 24}}))
+    with pytest.raises(InputError, match="another Rad-Net architecture"):
+        fit(other, dataset, tmp_path, preset="test", progress=False)
     assert list((tmp_path / "logs" / "csv").rglob("metrics.csv"))
     assert list((tmp_path / "logs" / "tensorboard").rglob("events.*"))
 
