@@ -3,6 +3,10 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 TORCH := torch==2.13.0
+# pip's index for torch, e.g. https://download.pytorch.org/whl/cpu for the CPU-only wheel (empty: pip's default)
+TORCH_INDEX ?=
+# optional extras: `make install EXTRAS=dev,ray` adds the Ray backend of `dataset generate`
+EXTRAS ?= dev
 DEMO_OUT ?= runs/demo
 
 .PHONY: install demo test lint clean
@@ -14,8 +18,8 @@ $(BIN)/python:
 # Install torch first, pinned, unless a torch is already there (a user's CUDA build is kept):
 # an unpinned torch would pull a multi-GB CUDA wheel.
 $(VENV)/.installed: $(BIN)/python pyproject.toml
-	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e ".[dev,ray]"
+	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install --quiet $(TORCH) $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(BIN)/pip install --quiet -e ".[$(EXTRAS)]"
 	touch $@
 
 install: $(VENV)/.installed

@@ -11,11 +11,15 @@ score of bin k to bin k + 1.
 from __future__ import annotations
 
 import math
+import warnings
 from functools import cache
 
 import numpy as np
 from e2cnn import gspaces
 from e2cnn import nn as enn
+
+# e2cnn 0.2 indexes with a uint8 mask when it expands a filter basis: harmless, and torch says so each time
+warnings.filterwarnings("ignore", message="indexing with dtype torch.uint8 is now deprecated", category=UserWarning)
 
 __all__ = [
     "gspace",

@@ -8,6 +8,7 @@ compound. Decompositions are keyed by the mesh's vertices, faces and the V-HACD 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hashlib
 import logging
 import os
@@ -93,17 +94,21 @@ def mesh_key(mesh: trimesh.Trimesh, settings: dict) -> str:
     return digest.hexdigest()[:32]
 
 
+_LIBC = ctypes.CDLL(None)
+
+
 @contextlib.contextmanager
-def redirect_c_stdout(path: Path | str):
-    """Send what C code writes to file descriptor 1 (V-HACD's progress, pybullet's banner) into `path`."""
-    sys.stdout.flush()
-    saved = os.dup(1)
+def redirect_c_stdout(path: Path | str, fd: int = 1):
+    """Send what C code writes to file descriptor `fd` (1: V-HACD's progress; 2: pybullet's banner) into `path`."""
+    (sys.stdout if fd == 1 else sys.stderr).flush()
+    saved = os.dup(fd)
     with open(path, "ab") as sink:
-        os.dup2(sink.fileno(), 1)
+        os.dup2(sink.fileno(), fd)
         try:
             yield
         finally:
-            os.dup2(saved, 1)
+            _LIBC.fflush(None)  # C stdio buffers what it prints; flushed later it would land on the real stream
+            os.dup2(saved, fd)
             os.close(saved)
 
 

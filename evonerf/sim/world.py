@@ -15,17 +15,20 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
 from configs import ConfigError, InputError
 from datasets.gripper import GripperConfig
 from datasets.scene import Scene
-from evonerf.sim.body import Body
-from evonerf.sim.config import SimConfig
 from evonerf.sim.decomposition import default_cache_dir, redirect_c_stdout
-from evonerf.sim.gripper import Gripper, write_gripper_urdf
-from radnet.heightmap import TopDownGrasp
+
+with redirect_c_stdout(os.devnull, fd=2):  # pybullet's C code prints its build time to stderr on import
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+from evonerf.sim.body import Body  # noqa: E402
+from evonerf.sim.config import SimConfig  # noqa: E402
+from evonerf.sim.gripper import Gripper, write_gripper_urdf  # noqa: E402
+from radnet.heightmap import TopDownGrasp  # noqa: E402
 
 __all__ = ["World", "GraspOutcome", "GraspReason"]
 
