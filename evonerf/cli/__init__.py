@@ -40,23 +40,53 @@ def _option_type(tp):
     return configs.parse_value
 
 
-def add_config_options(parser: argparse.ArgumentParser, sections: tuple[str, ...]) -> None:
-    """Add --preset, --config and one --section.field option per config field of `sections`."""
+def _lookup(data: dict, dotted: str):
+    for part in dotted.split("."):
+        data = data[part]
+    return data
+
+
+def add_config_options(
+    parser: argparse.ArgumentParser,
+    sections: tuple[str, ...],
+    preset: dict | None = None,
+    show_all: bool = False,
+    preset_name: str = "cpu",
+) -> None:
+    """Add --preset, --config and one --section.field option per config field of `sections`, a group a section.
+
+    Help shows each option's value in `preset` (the resolved plain data of the run's preset layers). Without
+    `show_all` it lists only the options that preset sets away from the papers' defaults; all stay usable.
+    """
     group = parser.add_argument_group("configuration")
     group.add_argument("--preset", default="cpu", help="config preset: cpu (default) or paper, or a YAML file")
     group.add_argument("--config", help="a YAML file (or a shipped preset such as rgbgrasp) laid over the preset")
+    group.add_argument("--help-all", action="help", help="show every config option, grouped by section, and exit")
     hints = typing.get_type_hints(Config)
-    rows = [row for row in configs.leaf_fields(Config) if "." not in row[0]]  # seed, device
+    rows = [("", row) for row in configs.leaf_fields(Config) if "." not in row[0]]  # seed, device
     for section in sections:
-        rows += configs.leaf_fields(hints[section], f"{section}.")
-    for name, tp, default, doc in rows:
-        group.add_argument(
+        rows += [(section, row) for row in configs.leaf_fields(hints[section], f"{section}.")]
+    groups = {"": group}
+    hidden = 0
+    for section, (name, tp, default, doc) in rows:
+        value = _lookup(preset, name) if preset is not None else configs.to_dict(default)
+        shown = show_all or value != configs.to_dict(default)
+        hidden += not shown
+        if section not in groups:
+            title = f"{section} (values of the {preset_name} preset)"
+            groups[section] = parser.add_argument_group(title)
+        help_text = f"{doc} [{preset_name}: {value!r}]".replace("%", "%%") if shown else argparse.SUPPRESS
+        groups[section].add_argument(
             "--" + name.replace("_", "-"),
             dest=f"cfg:{name}",
             type=_option_type(tp),
             default=argparse.SUPPRESS,
             metavar=getattr(tp, "__name__", "VALUE").upper(),
-            help=f"{doc} [default {default!r}]".replace("%", "%%"),
+            help=help_text,
+        )
+    if hidden:
+        group.description = (
+            f"{hidden} more options take the papers' defaults in the {preset_name} preset: --help-all lists them"
         )
 
 
@@ -93,8 +123,27 @@ class _Parser(argparse.ArgumentParser):
         return parsed
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _preset_data(argv: list[str], layers: tuple[str, ...]) -> tuple[dict | None, str]:
+    """The plain data that --preset and --config in `argv` resolve to (for help texts), and the preset's name."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", default="cpu")
+    pre.add_argument("--config")
+    known, _ = pre.parse_known_args(argv)
+    try:
+        data = configs.load_preset(known.preset)
+        for layer in (*layers, *([known.config] if known.config else [])):
+            data = configs.merge(data, configs.load_preset(layer))
+        return configs.to_dict(configs.from_dict(Config, data)), str(known.preset)
+    except (InputError, OSError):  # reported when the command runs; help falls back to the defaults
+        return None, "default"
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The `evonerf` parser; `argv` (the command line) picks the preset whose values the help shows."""
     from evonerf import __version__
+
+    argv = sys.argv[1:] if argv is None else argv
+    show_all = "--help-all" in argv
 
     parser = _Parser(prog="evonerf", description="Grasp glassware from RGB: evolving NeRF + Rad-Net.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -110,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
                 tree[key] = group_parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
         sub = tree[tuple(groups)].add_parser(leaf, help=module.HELP, description=module.HELP)
         module.add_arguments(sub)
-        add_config_options(sub, module.SECTIONS)
+        preset, name = _preset_data(argv, getattr(module, "PRESET_LAYERS", ())) if _asks_help(argv) else (None, "")
+        add_config_options(sub, module.SECTIONS, preset, show_all, name or "default")
         sub.set_defaults(command=module, known_options=[s for a in sub._actions for s in a.option_strings])
     return parser
 
@@ -131,13 +181,17 @@ def _log_handler(args: argparse.Namespace) -> logging.FileHandler | None:
     return handler
 
 
+def _asks_help(argv: list[str]) -> bool:
+    return any(a in ("-h", "--help", "--help-all") for a in argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; every failure ends in one sentence on stderr and an exit code, never a traceback.
 
     2: bad input (the sentence says which and what to do); 130: interrupted (rerun the command to resume);
     1: an internal error (its traceback is in the log file).
     """
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )

@@ -18,10 +18,26 @@ def test_help_lists_commands(capsys):
 
 def test_option_help_comes_from_config_docstrings(capsys):
     with pytest.raises(SystemExit):
-        main(["scene", "render", "--help"])
+        main(["scene", "render", "--help-all"])
     out = " ".join(capsys.readouterr().out.split())
     assert "--trajectory.n-views" in out
     assert "52 recorded on the real robot, Evo-NeRF B" in out
+
+
+def test_help_shows_what_the_preset_runs_and_help_all_the_rest(capsys):
+    with pytest.raises(SystemExit):
+        main(["nerf", "fit", "--help"])
+    short = capsys.readouterr().out
+    flat = " ".join(short.split())
+    assert "--nerf.rays-per-batch" in flat and "[cpu: 1024]" in flat  # the cpu preset's value, not the dataclass's
+    assert "--nerf.huber-delta" not in flat and "more options take the papers' defaults" in flat
+    assert len(short.splitlines()) < 120
+    with pytest.raises(SystemExit):
+        main(["nerf", "fit", "--preset", "paper", "--help-all"])
+    flat = " ".join(capsys.readouterr().out.split())
+    assert "--nerf.huber-delta" in flat and "[paper: 4096]" in flat
+    assert main(["nerf", "fit", "x", "--out", "y", "--nerf.huber-delta", "0.5"]) == 2  # hidden, still an option
+    assert "huber" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", [["declutter"], ["predict"], ["train"]])
