@@ -160,6 +160,23 @@ def write_capture(folder: str | Path, capture: Capture) -> Path:
     return path
 
 
+DISTORTION_KEYS = ("k1", "k2", "k3", "k4", "p1", "p2")
+"""nerfstudio's distortion coefficients; a capture with any of them non-zero is refused (pinhole cameras only)"""
+
+
+def _image_size(folder: Path, file_path: str, transforms: Path) -> tuple[int, int]:
+    """(width, height) of a frame's image, for layouts whose transforms.json does not give them."""
+    import cv2
+
+    image = folder / file_path
+    candidates = [image] if image.suffix else [image.with_suffix(s) for s in (".png", ".jpg", ".jpeg")]
+    for candidate in candidates:
+        read = cv2.imread(str(candidate), cv2.IMREAD_UNCHANGED) if candidate.is_file() else None
+        if read is not None:
+            return int(read.shape[1]), int(read.shape[0])
+    raise InputError(f"{transforms}: no 'w' and 'h', and the first image {image} cannot be read to find them")
+
+
 def read_capture(folder: str | Path) -> Capture:
     """Read a captured-scene folder's `transforms.json` (ours, Instant-NGP's or nerfstudio's).
 
@@ -185,7 +202,20 @@ def read_capture(folder: str | Path) -> Capture:
             raise InputError(f"{path}: missing '{key}'")
         return float(value)
 
-    width, height = int(intrinsic("w")), int(intrinsic("h"))
+    for i, record in enumerate(frames_data):
+        if "file_path" not in record:
+            raise InputError(f"{path}: frame {i} has no 'file_path' (the image it was taken as)")
+    if any(key not in data and key not in first for key in ("w", "h")):  # the NeRF synthetic layout omits them
+        width, height = _image_size(folder, first["file_path"], path)
+    else:
+        width, height = int(intrinsic("w")), int(intrinsic("h"))
+    distortion = {k: float(data.get(k, first.get(k, 0.0)) or 0.0) for k in DISTORTION_KEYS}
+    if any(distortion.values()):
+        listed = ", ".join(f"{k}={v:g}" for k, v in distortion.items() if v)
+        raise InputError(
+            f"{path}: lens distortion ({listed}) is not modelled: undistort the images first "
+            "(e.g. cv2.undistort) and write transforms.json with the undistorted intrinsics"
+        )
     if "fl_x" in data or "fl_x" in first:
         fx = intrinsic("fl_x")
         fy = float(data.get("fl_y", first.get("fl_y", fx)))

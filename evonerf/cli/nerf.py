@@ -73,9 +73,11 @@ def _picture(path: Path, panels: list[tuple[str, np.ndarray]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 3))
     for ax, (title, image) in zip(np.atleast_1d(axes), panels, strict=False):
-        ax.imshow(image, cmap=None if image.ndim == 3 else "viridis")
+        shown = ax.imshow(image, cmap=None if image.ndim == 3 else "viridis")
+        if image.ndim == 2:  # metres: a colour bar says how many
+            fig.colorbar(shown, ax=ax, fraction=0.046, pad=0.04)
         ax.set_title(title)
         ax.axis("off")
     fig.tight_layout()
@@ -161,6 +163,13 @@ def run(args: argparse.Namespace, config: Config) -> None:
         "preset": args.preset,
     }
     configs.atomic_write(args.out / "metrics.json", json.dumps(metrics, indent=1))
+
+    def metres(value):
+        return f"{value:.3f} m" if value is not None else "n/a (no ground-truth depth)"
+
     print(
-        json.dumps({k: metrics[k] for k in ("psnr", "depth_rmse_m", "depth_rmse_objects_m", "train_s", "points_per_s")})
+        f"fitted {steps} steps in {train_s:.0f} s on {trainer.n_frames} frames; "
+        f"held-out PSNR {metrics['psnr']:.1f} dB, depth RMSE {metres(metrics['depth_rmse_m'])} "
+        f"(objects {metres(metrics['depth_rmse_objects_m'])})"
     )
+    print(f"pictures: {args.out / 'heightmap.png'}, {args.out}/view_*.png; numbers: {args.out / 'metrics.json'}")

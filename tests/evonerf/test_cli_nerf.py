@@ -4,13 +4,14 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 from nerf_scenes import render_view, ring_cameras
 
 from evonerf.camera import Capture, Frame, write_capture
 from evonerf.cli import main
 
 
-def test_nerf_fit_writes_a_run_folder(tmp_path):
+def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
     scene = tmp_path / "scene"
     (scene / "images").mkdir(parents=True)
     (scene / "depth").mkdir()
@@ -42,8 +43,39 @@ def test_nerf_fit_writes_a_run_folder(tmp_path):
     assert np.isfinite(metrics["psnr"]) and metrics["depth_rmse_m"] is not None
     assert (out / "config.yaml").is_file() and (out / "view_004.png").is_file() and (out / "heightmap.npy").is_file()
     assert np.load(out / "heightmap.npy").shape == (8, 8)
+    assert f"pictures: {out / 'heightmap.png'}" in capsys.readouterr().out
 
 
 def test_nerf_fit_names_a_missing_folder(tmp_path, capsys):
     assert main(["nerf", "fit", str(tmp_path / "nowhere"), "--out", str(tmp_path / "run")]) == 2
     assert "transforms.json" in capsys.readouterr().err
+
+
+def _synthetic_layout(scene, **fields):
+    """A NeRF-synthetic style capture: camera_angle_x, no w/h, file paths without extension."""
+    (scene / "images").mkdir(parents=True)
+    camera = ring_cameras(1, width=24, height=18)[0]
+    rgb, _ = render_view(camera)
+    cv2.imwrite(str(scene / "images" / "0.png"), cv2.cvtColor((rgb * 255).astype(np.uint8), cv2.COLOR_RGB2BGR))
+    T_gl = camera.T_world_cam @ np.diag([1.0, -1.0, -1.0, 1.0])
+    data = {"camera_angle_x": 0.9, "frames": [{"file_path": "images/0", "transform_matrix": T_gl.tolist()}], **fields}
+    (scene / "transforms.json").write_text(json.dumps(data))
+
+
+def test_captures_of_other_tools_load_or_say_what_is_wrong(tmp_path):
+    from configs import InputError
+    from evonerf.camera import read_capture
+
+    _synthetic_layout(tmp_path / "synthetic")
+    capture = read_capture(tmp_path / "synthetic")
+    assert (capture.width, capture.height) == (24, 18)  # from the image, as the layout gives no w/h
+    assert capture.K[0, 0] == pytest.approx(0.5 * 24 / np.tan(0.45))
+    _synthetic_layout(tmp_path / "distorted", k1=-0.12, p2=0.001)
+    with pytest.raises(InputError, match=r"lens distortion \(k1=-0.12, p2=0.001\) is not modelled: undistort"):
+        read_capture(tmp_path / "distorted")
+    _synthetic_layout(tmp_path / "nameless")
+    data = json.loads((tmp_path / "nameless" / "transforms.json").read_text())
+    del data["frames"][0]["file_path"]
+    (tmp_path / "nameless" / "transforms.json").write_text(json.dumps(data))
+    with pytest.raises(InputError, match="frame 0 has no 'file_path'"):
+        read_capture(tmp_path / "nameless")
