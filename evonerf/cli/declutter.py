@@ -75,6 +75,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
     import torch
 
     from datasets.objects import load_objects_dir
+    from evonerf.declutter.config import METHODS
     from evonerf.declutter.run import plan_rounds, run_declutter
 
     torch.set_num_threads(max(torch.get_num_threads(), 1))
@@ -91,6 +92,11 @@ def run(args: argparse.Namespace, config: Config) -> None:
     net = load_radnet(args.checkpoint, config.device)
     summary = run_declutter(config, net, args.out, meshes, args.preset, progress=not args.no_progress)
     print((args.out / "summary.md").read_text())
+    print("Cells are successes / grasps executed (Table 1) and objects cleared (Table 2). The methods:")
+    for method in summary:
+        print(f"  {method}: {METHODS[method]}")
+    if "label" in summary and len(summary) > 1:
+        print("  (label is the upper bound: how far below it a method lies is what perception and Rad-Net cost.)")
     for method, m in summary.items():
         print(
             f"{method}: success {m['success_rate'] if m['success_rate'] is None else round(m['success_rate'], 3)}, "

@@ -10,8 +10,15 @@ from typing import Literal
 
 __all__ = ["DeclutterConfig", "METHODS", "CAPTURES"]
 
-METHODS = ("evonerf", "scratch", "analytic", "oracle", "label", "rgbd")
-"""the planners the loop compares (see `evonerf.declutter.methods`)"""
+METHODS = {
+    "evonerf": "Rad-Net on the evolving NeRF's heightmap, kept and reset between grasps (Evo-NeRF)",
+    "scratch": "Rad-Net on a NeRF trained from scratch before every grasp",
+    "analytic": "an analytic top-down antipodal planner on the evolving NeRF's heightmap",
+    "oracle": "Rad-Net on the ground-truth heightmap (no capture): what Rad-Net does with perfect depth",
+    "label": "the best ground-truth labels, fitted like Rad-Net's grasps: the upper bound of any planner",
+    "rgbd": "Rad-Net on a simulated depth sensor, which reads glass as what is behind it or nothing",
+}
+"""the planners the loop compares, each with what it is (see `evonerf.declutter.methods`)"""
 CAPTURES = ("early", "full")
 """capture modes: stop when Rad-Net is confident (Evo-NeRF's early stop), or always the whole trajectory"""
 

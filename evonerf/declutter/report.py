@@ -137,7 +137,9 @@ def bar_chart(summary: dict, path: Path) -> None:
         for j, capture in enumerate(captures):
             values = [(summary[m].get(capture) or {}).get(key) for m in methods]
             xs = np.arange(len(methods)) + (j - (len(captures) - 1) / 2) * width
-            ax.bar(xs, [v or 0.0 for v in values], width, label=capture.replace("_", " "))
+            bars = ax.bar(xs, [v or 0.0 for v in values], width, label=capture.replace("_", " "))
+            # a zero bar is invisible: every bar says its rate, and "–" where the method did not run
+            ax.bar_label(bars, ["–" if v is None else f"{100 * v:.0f}%" for v in values], fontsize=8)
         ax.set_xticks(np.arange(len(methods)), methods)
         ax.set_ylim(0, 1)
         ax.set_title(key.replace("_", " "))

@@ -103,6 +103,8 @@ def run_declutter(config, net, out: Path, meshes=None, preset: str = "cpu", prog
     from datasets.library import TopDownLabels
 
     labels = TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.seed)  # each object labelled once
+    if not todo:
+        log.info("%s already holds all %d rounds: nothing was run (use a new --out to run again)", out, len(planned))
     bar = tqdm(todo, desc="declutter", unit="round", disable=not progress)
     for method, capture, scene in bar:
         new_grasps, new_round = run_round(config, net, method, capture, scene, meshes, pictures, bar, labels)

@@ -200,7 +200,7 @@ def test_missing_checkpoint_and_empty_objects_folder_messages(tmp_path, capsys):
     assert "contains no" in capsys.readouterr().err
 
 
-def test_cli_runs_a_tiny_round_with_pictures(tmp_path, net):
+def test_cli_runs_a_tiny_round_with_pictures(tmp_path, net, capsys, caplog):
     config_file = tmp_path / "tiny.yaml"
     configs.atomic_write(config_file, json.dumps(configs.merge(TINY, {"declutter": {"pictures": True}})))
     save(net, tmp_path / "net.ckpt")
@@ -211,6 +211,11 @@ def test_cli_runs_a_tiny_round_with_pictures(tmp_path, net):
     grasps, rounds = read_records(out)
     assert len(rounds) == 1 and all((out / g["picture"]).is_file() for g in grasps)
     assert (out / "rates.png").is_file() and (out / "summary.md").is_file()
+    printed = capsys.readouterr().out
+    assert "Cells are successes / grasps executed" in printed and "oracle: Rad-Net on the ground-truth" in printed
+    with caplog.at_level("INFO"):
+        assert main(argv) == 0  # a rerun of a complete run says so
+    assert "already holds all 1 rounds: nothing was run" in caplog.text
 
 
 def test_d3_scene_has_three_glasses_each_way_on_the_table():
