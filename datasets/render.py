@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from configs import InputError
+from configs import ConfigError, InputError
 from datasets.objects import OPAQUE_KINDS
 from datasets.scene import Scene
 from datasets.textures import scratch_roughness, voronoi_background
@@ -70,6 +70,19 @@ class RenderConfig:
     """side of the table's Voronoi texture, pixels — our choice"""
     table_size_m: float = 3.0
     """side of the textured table plane, metres — our choice: it fills every view of the trajectory"""
+
+    def __post_init__(self):
+        """Numbers Mitsuba would reject (or silently misuse), refused with the option that sets them."""
+        positive = {"spp": self.spp, "max_depth": self.max_depth, "texture_px": self.texture_px}
+        positive |= {"lights_min": self.lights_min, "table_size_m": self.table_size_m, "glass_ior": self.glass_ior}
+        for name, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"render.{name} must be positive, got {value!r} (--render.{name.replace('_', '-')})")
+        for name in ("haze_probability", "scratch_probability"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"render.{name} is a probability in [0, 1], got {getattr(self, name)!r}")
+        if self.lights_max < self.lights_min or self.total_intensity_max < self.total_intensity_min:
+            raise ConfigError("render: each *_max must be at least its *_min (lights, total_intensity)")
 
 
 @dataclass

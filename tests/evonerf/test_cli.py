@@ -145,3 +145,10 @@ def test_dataset_grasps_says_why_an_object_has_no_grasp(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "box: none of its 6 stable poses has a grasp the gripper reaches (stroke 50 mm" in err
     assert "60 x 60 x 60 mm" in err
+
+
+def test_render_numbers_mitsuba_would_reject_are_refused_by_option(tmp_path, capsys):
+    assert main(["scene", "render", "--out", str(tmp_path / "o"), "--render.spp", "-5"]) == 2
+    assert "render.spp must be positive, got -5 (--render.spp)" in capsys.readouterr().err
+    assert main(["scene", "render", "--out", str(tmp_path / "o"), "--render.haze-probability", "1.5"]) == 2
+    assert "render.haze_probability is a probability in [0, 1], got 1.5" in capsys.readouterr().err
