@@ -23,6 +23,7 @@ from evonerf.config import Config
 COMMANDS = (
     "evonerf.cli.scene",
     "evonerf.cli.nerf",
+    "evonerf.cli.nerf_render",
     "evonerf.cli.train",
     "evonerf.cli.predict",
     "evonerf.cli.grasps",

@@ -17,7 +17,10 @@ from evonerf.config import Config
 
 COMMAND = ("nerf", "fit")
 GROUP_HELP = "fit and render NeRFs"
-HELP = "fit a NeRF to a captured-scene folder (transforms.json + images); write renders, depth, heightmap, metrics"
+HELP = (
+    "fit a NeRF to a captured-scene folder (transforms.json + images); write the field, renders, depth, heightmap, "
+    "metrics"
+)
 SECTIONS = ("nerf", "heightmap")
 
 log = logging.getLogger(__name__)
@@ -134,6 +137,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
 
         rgb8 = (out["rgb"].clip(0, 1) * 255).round().astype(np.uint8)
         cv2.imwrite(str(args.out / f"rgb_{i:03d}.png"), cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR))
+    trainer.save_field(args.out / "field.pt")  # `evonerf nerf render` renders it again at any camera
     spec = HeightmapSpec.from_config(config.heightmap)
     heightmap = trainer.render_heightmap(spec)
     np.save(args.out / "heightmap.npy", heightmap)
@@ -173,3 +177,4 @@ def run(args: argparse.Namespace, config: Config) -> None:
         f"(objects {metres(metrics['depth_rmse_objects_m'])})"
     )
     print(f"pictures: {args.out / 'heightmap.png'}, {args.out}/view_*.png; numbers: {args.out / 'metrics.json'}")
+    print(f"field: {args.out / 'field.pt'} (evonerf nerf render {args.out} --cameras DIR --out OUT)")

@@ -13,6 +13,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -473,6 +474,53 @@ class NeRFTrainer:
             torch.as_tensor(o, dtype=torch.float32, device=self.device),
             torch.as_tensor(d, dtype=torch.float32, device=self.device),
         )
+
+    # -- the fitted field on disk ---------------------------------------------------------------
+    FIELD_VERSION = 1
+    """version of the file `save_field` writes"""
+
+    def save_field(self, path: str | Path) -> Path:
+        """Write what rendering needs (config, field, occupancy grid, proposal sampler) to `path`, atomically.
+
+        Frames and optimiser state are not kept: `load_field` gives a trainer that renders, not one that resumes.
+        """
+        import configs
+
+        path = Path(path)
+        payload = {
+            "version": self.FIELD_VERSION,
+            "nerf": configs.to_dict(self.config),
+            "step": self.step,
+            "field": self.field.state_dict(),
+            "grid": self.grid.state_dict(),
+            "proposal": None if self.proposal is None else self.proposal.state_dict(),
+        }
+        tmp = path.with_name(f".{path.name}.tmp")
+        torch.save(payload, tmp)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load_field(cls, path: str | Path, device: str | torch.device = "cpu") -> "NeRFTrainer":
+        """A trainer holding the field `save_field` wrote, ready to render (it has no frames)."""
+        import configs
+
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: no such NeRF field file (`evonerf nerf fit` writes field.pt)")
+        try:
+            payload = torch.load(path, map_location=device, weights_only=True)
+        except Exception as error:  # torch raises many types for a damaged file
+            raise InputError(f"{path}: cannot be read as a NeRF field ({type(error).__name__})") from None
+        if not isinstance(payload, dict) or payload.get("version") != cls.FIELD_VERSION:
+            raise InputError(f"{path}: not a NeRF field file of version {cls.FIELD_VERSION}")
+        trainer = cls(configs.from_dict(NeRFConfig, payload["nerf"]), device=device)
+        trainer.field.load_state_dict(payload["field"])
+        trainer.grid.load_state_dict(payload["grid"])
+        if trainer.proposal is not None:
+            trainer.proposal.load_state_dict(payload["proposal"])
+        trainer.step = int(payload["step"])
+        return trainer
 
     def render(self, camera: Camera, table_z_m: float = 0.0) -> dict[str, np.ndarray]:
         """Render a pinhole view: rgb (H, W, 3), opacity (H, W), depth (H, W) z-depth metres (NaN = none)."""

@@ -44,6 +44,15 @@ def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
     assert (out / "config.yaml").is_file() and (out / "view_004.png").is_file() and (out / "heightmap.npy").is_file()
     assert np.load(out / "heightmap.npy").shape == (8, 8)
     assert f"pictures: {out / 'heightmap.png'}" in capsys.readouterr().out
+    # the saved field renders again, elsewhere, exactly as the fit did
+    again = tmp_path / "again"
+    argv = ["nerf", "render", str(out), "--cameras", str(scene), "--out", str(again), "--heightmap.size-px", "8"]
+    assert main(argv) == 0
+    np.testing.assert_array_equal(np.load(again / "depth_004.npy"), np.load(out / "depth_004.npy"))
+    np.testing.assert_array_equal(np.load(again / "heightmap.npy"), np.load(out / "heightmap.npy"))
+    assert len(list(again.glob("rgb_*.png"))) == 9
+    assert main(["nerf", "render", str(tmp_path), "--cameras", str(scene), "--out", str(again)]) == 2
+    assert "no such NeRF field file" in capsys.readouterr().err
 
 
 def test_nerf_fit_names_a_missing_folder(tmp_path, capsys):
