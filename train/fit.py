@@ -76,6 +76,9 @@ def _plain(values: dict[str, Any]) -> dict[str, float | None]:
 def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: bool = True) -> dict[str, Any]:
     """Train Rad-Net on dataset folder `data`, writing everything into run folder `out`.
 
+    A run folder that holds `checkpoints/last.ckpt` (a killed or shorter run) is resumed from it: rerun the
+    same command, with more `train.epochs` to train longer.
+
     Args:
         config: the resolved root `evonerf.config.Config` (sections `radnet`, `train`, `predict`, `heightmap`).
         data: a Rad-Net dataset folder (DESIGN.md).
@@ -85,9 +88,6 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
 
     Returns:
         the contents written to `metrics.json`.
-
-    A run folder that holds `checkpoints/last.ckpt` (a killed or shorter run) is resumed from it: rerun the
-    same command, with more `train.epochs` to train longer.
 
     Raises:
         InputError: the dataset is missing, malformed or has an empty split, or `out` holds a run of another
@@ -104,7 +104,7 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     throughput = Throughput()
     trainer = L.Trainer(
         max_epochs=tc.epochs,
-        accelerator="gpu" if str(config.device).startswith("cuda") else "cpu",
+        accelerator=_accelerator(config),
         devices=int(tc.devices) if tc.devices.isdigit() else tc.devices,
         strategy=tc.strategy,
         precision=tc.precision,
@@ -159,11 +159,14 @@ def _resumable(last: Path, net_config) -> str | None:
     return str(last)
 
 
+def _accelerator(config) -> str:
+    return "gpu" if str(config.device).startswith("cuda") else "cpu"
+
+
 def _validator(config) -> L.Trainer:
     """A trainer that validates in float32 on one device: the figures reported are those of inference."""
-    accelerator = "gpu" if str(config.device).startswith("cuda") else "cpu"
     return L.Trainer(
-        accelerator=accelerator, devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
+        accelerator=_accelerator(config), devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
     )
 
 
