@@ -152,3 +152,16 @@ def test_render_numbers_mitsuba_would_reject_are_refused_by_option(tmp_path, cap
     assert "render.spp must be positive, got -5 (--render.spp)" in capsys.readouterr().err
     assert main(["scene", "render", "--out", str(tmp_path / "o"), "--render.haze-probability", "1.5"]) == 2
     assert "render.haze_probability is a probability in [0, 1], got 1.5" in capsys.readouterr().err
+
+
+def test_imports_are_quiet_no_pybullet_banner_nor_e2cnn_warning():
+    code = (
+        "import configs, evonerf.sim.world\n"
+        "from evonerf.config import Config\n"
+        "from radnet import RadNet\n"
+        "RadNet(configs.resolve(Config, 'cpu').radnet)\n"
+    )
+    result = subprocess.run([sys.executable, "-W", "default", "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "pybullet build time" not in result.stdout + result.stderr
+    assert "uint8" not in result.stderr and result.stderr.strip() == ""
