@@ -17,7 +17,7 @@ import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Literal
@@ -29,8 +29,14 @@ from tqdm import tqdm
 import configs
 from configs import InputError
 from datasets import format as fmt
+from datasets.grasps import GraspConfig
+from datasets.render import RenderConfig
+from datasets.scene import SceneConfig
+from datasets.trajectory import TrajectoryConfig
+from evonerf.nerf.config import NeRFConfig
+from radnet.heightmap import HeightmapConfig
 
-__all__ = ["DatasetConfig", "scene_seed", "scene_split", "generate_scene", "generate", "STAGES"]
+__all__ = ["DatasetConfig", "GeneratorConfig", "scene_seed", "scene_split", "generate_scene", "generate", "STAGES"]
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +69,29 @@ class DatasetConfig:
     label_cache: str = ""
     """folder of cached library labels, shareable between datasets (keyed by mesh and config);
     empty: DATASET/labels"""
+
+
+@dataclass
+class GeneratorConfig:
+    """The sections of the root config (`evonerf.config.Config`) that dataset generation reads, by the same
+    names: what `dataset.yaml` records and what travels to each worker, with no import of the root config."""
+
+    seed: int = 0
+    """the dataset seed"""
+    device: str = "cpu"
+    """torch device of the NeRF stage"""
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    grasps: GraspConfig = field(default_factory=GraspConfig)
+    heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)
+    nerf: NeRFConfig = field(default_factory=NeRFConfig)
+
+    @classmethod
+    def of(cls, config) -> "GeneratorConfig":
+        """The generator's sections of a root config (or of any object with those attributes)."""
+        return cls(**{f.name: getattr(config, f.name) for f in dataclasses.fields(cls)})
 
 
 def scene_seed(dataset_seed: int, index: int) -> int:
@@ -138,10 +167,9 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
     from datasets.objects import load_objects_dir
     from datasets.render import sample_look
     from datasets.scene import compose_scene, resting_side
-    from evonerf.config import Config
     from radnet.heightmap import HeightmapSpec
 
-    config = configs.from_dict(Config, config_data)
+    config = configs.from_dict(GeneratorConfig, config_data)
     # Fix both thread pools: parallel float sums depend on how work is split, and Ray pins its own.
     torch.set_num_threads(config.dataset.threads_per_scene)
     numba.set_num_threads(min(config.dataset.threads_per_scene, numba.config.NUMBA_NUM_THREADS))
@@ -312,12 +340,14 @@ def generate(
 ) -> dict:
     """Generate (or resume) a dataset of `n_scenes` scenes at `root`; returns the statistics.
 
+    `config` is a `GeneratorConfig` or any config with its sections (the root `evonerf.config.Config`).
     Scenes already complete in `index.jsonl` are skipped, unfinished ones are redone, failed ones are
     retried only with `retry_failed`. Resuming with a different config is refused.
     """
     root = Path(root)
     if n_scenes < 1:
         raise InputError(f"--scenes must be at least 1, got {n_scenes}")
+    config = GeneratorConfig.of(config)
     config_data = configs.to_dict(config)
     info_path = root / "dataset.yaml"
     if info_path.is_file():
