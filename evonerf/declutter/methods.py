@@ -15,6 +15,7 @@ top-down heightmap Rad-Net reads (`heightmap`); `scene_changed` tells it where o
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,4 +162,6 @@ def build_method(name: str, config, net, seed: int, table=None, labels=None) -> 
         planner = LabelPlanner(labels, table.scene, config.planner.k, config.grasps.min_quality)
     else:
         planner = radnet
-    return Method(name, perception, planner, radnet)
+    judge = copy.copy(radnet)  # the same net; it reads the best grasp's confidence however low, for the traces
+    judge.min_confidence = 0.0
+    return Method(name, perception, planner, judge)

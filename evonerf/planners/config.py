@@ -46,6 +46,10 @@ class PlannerConfig:
 
     k: int = 5
     """grasps a planner returns, best first — our choice (the loop executes the first)"""
+    min_confidence: float = 0.5
+    """Rad-Net's grasps below this calibrated confidence are not planned: one more likely to fail than to hold
+    is not tried — 0.5, as the `label` planner plans only labels of robust quality ≥ 0.5 (grasps.min_quality);
+    0 plans Rad-Net's best whatever it thinks of it"""
     export_radnet: bool = True
     """run Rad-Net through `RadNet.export()` (plain torch layers, same outputs, faster) — our choice"""
     analytic: AnalyticConfig = field(default_factory=AnalyticConfig)

@@ -24,11 +24,23 @@ class RadNetPlanner:
         k: number of grasps returned at most.
         export: run the exported copy of the net.
         grasps: the `grasps` section: the hand and the fitting rule (`GraspConfig()` if None).
+        min_confidence: grasps below this confidence are left out.
     """
 
-    def __init__(self, net: RadNet, config: PredictConfig | None = None, k: int = 5, export: bool = True, grasps=None):
+    def __init__(
+        self,
+        net: RadNet,
+        config: PredictConfig | None = None,
+        k: int = 5,
+        export: bool = True,
+        grasps=None,
+        min_confidence: float = 0.0,
+    ):
         if k < 1:
             raise InputError(f"planner.k must be at least 1, got {k}")
+        if not 0.0 <= min_confidence <= 1.0:
+            raise InputError(f"planner.min_confidence must be in [0, 1], got {min_confidence}")
+        self.min_confidence = min_confidence
         self.config = config or PredictConfig()
         self.grasps = grasps or GraspConfig()
         self.k = k
@@ -38,7 +50,8 @@ class RadNetPlanner:
     @classmethod
     def from_config(cls, net: RadNet, config) -> "RadNetPlanner":
         """The planner of a root `evonerf.config.Config` (its predict and planner sections)."""
-        return cls(net, config.predict, config.planner.k, config.planner.export_radnet, config.grasps)
+        p = config.planner
+        return cls(net, config.predict, p.k, p.export_radnet, config.grasps, p.min_confidence)
 
     def plan(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> tuple[list[TopDownGrasp], np.ndarray]:
         """Rad-Net's `k` best grasps of a heightmap (see `Planner.plan`); scores = confidences."""
@@ -55,5 +68,5 @@ class RadNetPlanner:
             gripper=self.grasps.gripper,
             fit=self.grasps.fit,
         )
-        grasps.sort(key=lambda g: -g.confidence)
+        grasps = sorted((g for g in grasps if g.confidence >= self.min_confidence), key=lambda g: -g.confidence)
         return grasps, np.array([g.confidence for g in grasps], dtype=np.float32)

@@ -35,7 +35,7 @@ TINY = {
         "marching_steps": 128,
         "grid_warmup_steps": 4,
     },
-    "planner": {"analytic": {"max_candidates": 4000, "n_refine": 8}},
+    "planner": {"analytic": {"max_candidates": 4000, "n_refine": 8}, "min_confidence": 0.0},  # an untrained net
     "declutter": {
         "nerf_step_s": 0.25,
         "frame_interval_s": 0.5,

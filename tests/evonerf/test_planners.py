@@ -142,6 +142,7 @@ def test_radnet_planner_smoke():
     import radnet
 
     config = Config()
+    config.planner.min_confidence = 0.0  # an untrained net is unsure of everything
     net = radnet.RadNet(config.radnet)
     planner = RadNetPlanner.from_config(net, config)
     assert isinstance(planner, Planner) and planner.net.exported
@@ -158,3 +159,5 @@ def test_radnet_planner_smoke():
     same = radnet.predict(planner.net, heightmap, spec.metres_per_px, k=config.planner.k, centre_xy=spec.centre_xy)
     assert sorted(same, key=lambda g: -g.confidence) == grasps
     assert planner.plan(np.zeros(spec.shape, np.float32), spec)[0] == []
+    planner.min_confidence = max(g.confidence for g in grasps) + 1e-6  # more than it has for any
+    assert planner.plan(heightmap, spec)[0] == []
