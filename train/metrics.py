@@ -5,7 +5,9 @@ rotation bin there; its quality is the match-map entry (`train.targets.match_map
 baseline is the mean match-map value over all object pixels and bins: the expected quality of a grasp at a
 uniformly random object pixel and angle bin. Precision at threshold t is the fraction of scenes whose top-1
 confidence is at least t that succeed (quality ≥ `success_quality`); coverage is the fraction of scenes
-that have such a grasp.
+that have such a grasp. The module adds `top1_quality_ceiling`: the mean over scenes of their best label,
+what a perfect top-1 pick would score (objects without a grasp that holds cap it), and the confidence's
+expected calibration error.
 """
 
 from __future__ import annotations

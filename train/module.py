@@ -111,6 +111,7 @@ class RadNetModule(L.LightningModule):
                 "has_object": has_object.cpu().numpy(),
                 "baseline": metrics.random_baseline(match, batch["mask"]).float().cpu().numpy(),
                 "location_quality": (match[b, v, u].amax(dim=-1) * has_object).float().cpu().numpy(),
+                "ceiling": match.flatten(1).amax(dim=1).float().cpu().numpy(),
             }
         )
 
@@ -129,6 +130,7 @@ class RadNetModule(L.LightningModule):
             c.precision_thresholds,
             c.success_quality,
         )
+        values["top1_quality_ceiling"] = float(np.mean(arrays["ceiling"]))
         values["ece"] = expected_calibration_error(arrays["confidence"], arrays["quality"] >= c.success_quality)
         values["rotation_bins_chosen"] = float(len(np.unique(arrays["bin"][arrays["has_object"]])))
         for name, value in values.items():
