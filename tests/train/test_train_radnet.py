@@ -36,6 +36,7 @@ def test_training_beats_random_pixels(dataset, tmp_path):
     val = result["val"]
     assert val["top1_location_quality"] > 0.8  # the location net finds graspable pixels
     assert val["top1_quality"] > val["top1_quality_random"] + 0.15
+    assert val["top1_quality"] <= val["top1_quality_ceiling"] + 1e-6  # no pick beats the scene's best label
     assert (tmp_path / "checkpoints" / "best.ckpt").is_file()
     last = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert last["epoch"] == TINY["train"]["epochs"] - 1  # the last epoch's weights, whether or not it was the best
