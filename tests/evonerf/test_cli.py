@@ -44,7 +44,7 @@ def test_help_shows_what_the_preset_runs_and_help_all_the_rest(capsys):
 def test_commands_that_fit_grasps_take_the_hand_on_the_command_line(capsys, command):
     """They execute through `grasps.gripper` and `grasps.fit`, so those options must be theirs too."""
     with pytest.raises(SystemExit):
-        main([*command, "--help"])
+        main([*command, "--help-all"])
     out = capsys.readouterr().out
     assert "--grasps.gripper.max-width-m" in out and "--grasps.fit.clearance-m" in out
 
