@@ -71,7 +71,14 @@ class RadNetModule(L.LightningModule):
             H, W = batch["heightmap"].shape[-2:]
             centres[:, 1] = (centres[:, 1] + shift[:, 0].to(pixels.device)).clamp(0, H - 1)
             centres[:, 2] = (centres[:, 2] + shift[:, 1].to(pixels.device)).clamp(0, W - 1)
-        logits = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
+        # validation scores every labelled pixel: ~10^4 patches a batch, chunked so memory stays bounded
+        P, chunk = self.net.config.patch_px, 1024
+        logits = torch.cat(
+            [
+                self.net.rotation(extract_patches(batch["heightmap"], centres[i : i + chunk], P))
+                for i in range(0, len(centres), chunk)
+            ]
+        )
         labelled = target >= 0
         return F.binary_cross_entropy_with_logits(logits[labelled], target[labelled])
 

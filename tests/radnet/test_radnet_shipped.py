@@ -27,7 +27,7 @@ def test_shipped_radnet_is_confident_on_a_lone_upright_glass(shipped, kind, xy):
     (grasp,) = radnet.predict(shipped, heightmap, SPEC.metres_per_px, k=1)
     rim_radius = float(np.hypot(*mesh.vertices[:, :2].T).max())
     assert np.hypot(grasp.x - xy[0], grasp.y - xy[1]) <= rim_radius + 0.005  # on the glass, not the table
-    assert grasp.confidence > 0.9  # measured 0.97-1.0; an untrained net of this architecture gives about 0.6
+    assert grasp.confidence > 0.9  # measured 0.987-0.992 (calibrated); an untrained net starts at the 0.1 prior
 
 
 def test_load_names_a_missing_shipped_checkpoint(monkeypatch, tmp_path):
@@ -37,3 +37,16 @@ def test_load_names_a_missing_shipped_checkpoint(monkeypatch, tmp_path):
     monkeypatch.setattr(radnet.model, "SHIPPED_CHECKPOINT", tmp_path / "missing.ckpt")
     with pytest.raises(InputError, match="missing.ckpt"):
         radnet.model.load()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_shipped_radnet_passes_evo_nerf_d3_on_ground_truth_depth(shipped, seed):
+    """Evo-NeRF D.3: confident on upright tumblers, not on upside-down ones (the labels have no grasp there)."""
+    from evonerf.declutter.d3 import _peaks, d3_scene
+    from radnet.inference import predict_maps
+
+    scene, poses = d3_scene(np.random.default_rng(seed))
+    peaks = np.array(_peaks(predict_maps(shipped, gt_heightmap(scene, SPEC)), scene, SPEC))
+    upright = np.array([p == "upright" for p in poses])
+    # measured on seeds 0-2: upright 0.951-0.988, upside down 0.005-0.010
+    assert peaks[upright].mean() >= 0.7 and peaks[~upright].max() <= 0.15, peaks
