@@ -28,6 +28,10 @@ from train.config import TrainConfig
 
 __all__ = ["RadNetModule"]
 
+_VAL_PATCHES = 1024
+"""labelled pixels a validation batch scores the rotation net on, evenly spread (the loss only; the top-1
+metrics read every scene's chosen pixel)"""
+
 
 class RadNetModule(L.LightningModule):
     """Trains one `RadNet`.
@@ -65,20 +69,16 @@ class RadNetModule(L.LightningModule):
         if n > 0:
             pick = torch.randint(len(pixels), (n,), generator=self.patch_generator).to(pixels.device)
             pixels, target = pixels[pick], target[pick]
+        elif len(pixels) > _VAL_PATCHES:  # validation: an even, fixed subset (all ~10^4 would cost minutes a batch)
+            pick = torch.linspace(0, len(pixels) - 1, _VAL_PATCHES, device=pixels.device).long()
+            pixels, target = pixels[pick], target[pick]
         centres = pixels.clone()
         if shift_px > 0:
             shift = torch.randint(-shift_px, shift_px + 1, (len(pixels), 2), generator=self.patch_generator)
             H, W = batch["heightmap"].shape[-2:]
             centres[:, 1] = (centres[:, 1] + shift[:, 0].to(pixels.device)).clamp(0, H - 1)
             centres[:, 2] = (centres[:, 2] + shift[:, 1].to(pixels.device)).clamp(0, W - 1)
-        # validation scores every labelled pixel: ~10^4 patches a batch, chunked so memory stays bounded
-        P, chunk = self.net.config.patch_px, 1024
-        logits = torch.cat(
-            [
-                self.net.rotation(extract_patches(batch["heightmap"], centres[i : i + chunk], P))
-                for i in range(0, len(centres), chunk)
-            ]
-        )
+        logits = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
         labelled = target >= 0
         return F.binary_cross_entropy_with_logits(logits[labelled], target[labelled])
 
