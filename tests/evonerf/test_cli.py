@@ -24,7 +24,7 @@ def test_option_help_comes_from_config_docstrings(capsys):
     assert "52 recorded on the real robot, Evo-NeRF B" in out
 
 
-def test_help_shows_what_the_preset_runs_and_help_all_the_rest(capsys):
+def test_help_shows_what_the_preset_runs_and_help_all_the_rest(capsys, tmp_path):
     with pytest.raises(SystemExit):
         main(["nerf", "fit", "--help"])
     short = capsys.readouterr().out
@@ -36,7 +36,8 @@ def test_help_shows_what_the_preset_runs_and_help_all_the_rest(capsys):
         main(["nerf", "fit", "--preset", "paper", "--help-all"])
     flat = " ".join(capsys.readouterr().out.split())
     assert "--nerf.huber-delta" in flat and "[paper: 4096]" in flat
-    assert main(["nerf", "fit", "x", "--out", "y", "--nerf.huber-delta", "0.5"]) == 2  # hidden, still an option
+    argv = ["nerf", "fit", str(tmp_path / "x"), "--out", str(tmp_path / "y"), "--nerf.huber-delta", "0.5"]
+    assert main(argv) == 2  # a hidden option is still an option: the error is the missing folder
     assert "huber" not in capsys.readouterr().err
 
 
