@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import signal
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -271,10 +272,18 @@ def _run_local(jobs: list[Job], workers: int) -> Iterator[dict]:
         for job in jobs:
             yield generate_scene(*job)
         return
-    # spawn, not fork: forked torch/numba thread pools can deadlock in the child.
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+    # spawn, not fork: forked torch/numba thread pools can deadlock in the child. Workers ignore Ctrl-C: the
+    # parent takes it, cancels the scenes not started, and the ones running finish and are kept.
+    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_ignore_interrupts)
+    try:
         for future in as_completed([pool.submit(generate_scene, *job) for job in jobs]):
             yield future.result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ignore_interrupts() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _run_ray(jobs: list[Job], address: str | None, threads: int) -> Iterator[dict]:
