@@ -73,10 +73,12 @@ def _recover(trainer, spec, gt, regions, threshold, max_steps, every, progress):
     Returns the steps after which every region's error stayed under `threshold` to the end (None: it
     never settled there; a ghost that fades and comes back counts from its last return), and the curve.
     """
-    curve = [(0, *_errors(trainer.render_heightmap(spec), gt, regions))]
+    curve = [(0, *_errors(trainer.render_heightmap(spec.pixel_centres_world()), gt, regions))]
     while curve[-1][0] < max_steps:
         trainer.train(every, progress=progress)
-        curve.append((curve[-1][0] + every, *_errors(trainer.render_heightmap(spec), gt, regions)))
+        curve.append(
+            (curve[-1][0] + every, *_errors(trainer.render_heightmap(spec.pixel_centres_world()), gt, regions))
+        )
     steps = None
     for step, *errors in reversed(curve):
         if max(errors) > threshold:
@@ -130,7 +132,7 @@ def _setup(args):
     import configs
     from datasets.render import SceneRenderer, sample_look
     from datasets.scene import Scene, compose_scene
-    from datasets.trajectory import capture_poses, intrinsics, perturb_pose
+    from datasets.trajectory import capture_poses, intrinsics, view_poses
     from evonerf.camera import Camera
     from evonerf.config import Config
 
@@ -151,7 +153,8 @@ def _setup(args):
     def capture(scene_now: Scene, n: int, offset: int):
         poses = capture_poses(dataclasses.replace(config.trajectory, n_views=n))
         renderer = SceneRenderer(scene_now, look, config.render)
-        cams = [Camera(K, perturb_pose(T, config.trajectory, rng), w, h) for T in poses]
+        # the NeRF is handed the true poses: this bench measures the reset, not extrinsic refinement
+        cams = [Camera(K, view_poses(T, config.trajectory, rng)[1], w, h) for T in poses]
         return [renderer.render(c, args.seed * 1000 + offset + i) for i, c in enumerate(cams)]
 
     new_scene = Scene(scene.objects[1:], scene.seed)
@@ -174,7 +177,7 @@ def _recovery(args, config, scene, new_scene, old_views, new_views) -> dict:
     t0 = time.perf_counter()
     trainer.train(args.converge_steps, progress=args.progress)
     steps_per_s = args.converge_steps / (time.perf_counter() - t0)
-    before = trainer.render_heightmap(spec)
+    before = trainer.render_heightmap(spec.pixel_centres_world())
     converged_errors = _errors(before, gt_old, regions)
     threshold = max(args.threshold_m, 1.25 * max(converged_errors))
     result: dict = {
@@ -195,7 +198,7 @@ def _recovery(args, config, scene, new_scene, old_views, new_views) -> dict:
         run = NeRFTrainer(config.nerf, seed=args.seed + 1) if name == "scratch" else _clone(trainer)
         if name == "reset":
             boxes = [removal_box(scene.objects[0].world_mesh().vertices[:, :2], config.evolve)]
-            changes = detect_changes(run, images, cameras, spec, config.evolve)
+            changes = detect_changes(run, images, cameras, spec.pixel_centres_world(), config.evolve)
             boxes += changes.boxes
             for box in boxes:
                 run.reset_region(*box)
@@ -209,7 +212,7 @@ def _recovery(args, config, scene, new_scene, old_views, new_views) -> dict:
         steps, curve = _recover(run, spec, gt_new, regions, threshold, limit, args.check_every, args.progress)
         result[f"steps_to_recover_{name}"] = steps
         result[f"final_error_m_{name}"] = dict(zip(REGIONS, curve[-1][1:], strict=True))
-        finals[name] = run.render_heightmap(spec)
+        finals[name] = run.render_heightmap(spec.pixel_centres_world())
         curves[name] = curve
     result["curves"] = {k: [list(map(float, c)) for c in v] for k, v in curves.items()}
     panels = [("ground truth before", gt_old), ("NeRF before (converged)", before), ("ground truth after", gt_new)]

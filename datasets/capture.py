@@ -1,8 +1,8 @@
 """A captured scene made in simulation: compose, render along the trajectory, write the folder.
 
-The folder is the captured-scene format of DESIGN.md: `transforms.json` with the clean recorded
-poses (what the robot believes), images rendered from noisy poses (where the camera really was,
-kept in each frame's `T_world_cam_true`), `depth/`, `masks/`, `scene.json` and `contact_sheet.png`.
+The folder is the captured-scene format of DESIGN.md: `transforms.json` with the recorded
+poses (what the robot believes), images rendered from the true poses (recorded plus the arm's pose
+error, kept in each frame's `T_world_cam_true`), `depth/`, `masks/`, `scene.json` and `contact_sheet.png`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from tqdm import tqdm
 from configs import atomic_write
 from datasets.render import RenderConfig, SceneRenderer, View, sample_look
 from datasets.scene import Scene, SceneConfig, compose_scene
-from datasets.trajectory import TrajectoryConfig, capture_poses, intrinsics, perturb_pose
+from datasets.trajectory import TrajectoryConfig, capture_poses, intrinsics, view_poses
 from evonerf.camera import OPENGL_FROM_OPENCV, Camera, Capture, Frame, write_capture
 
 __all__ = ["capture_scene", "render_capture", "write_views", "contact_sheet"]
@@ -100,17 +100,17 @@ def render_capture(
     rng: np.random.Generator,
     progress: bool = True,
 ) -> tuple[list[View], list[np.ndarray]]:
-    """Render `scene` along the trajectory from noisy poses; returns the views and the clean poses."""
+    """Render `scene` along the trajectory; returns the views (at their true poses) and the recorded poses."""
     K = intrinsics(trajectory)
-    clean = capture_poses(trajectory)
-    cameras = [Camera(K, perturb_pose(T, trajectory, rng), trajectory.width_px, trajectory.height_px) for T in clean]
+    recorded, true = zip(*(view_poses(T, trajectory, rng) for T in capture_poses(trajectory)), strict=True)
+    cameras = [Camera(K, T, trajectory.width_px, trajectory.height_px) for T in true]
     render_seed = int(rng.integers(2**31))
     renderer = SceneRenderer(scene, look, render)
     views = [
         renderer.render(camera, render_seed + i)
         for i, camera in enumerate(tqdm(cameras, desc="render", unit="view", disable=not progress, leave=False))
     ]
-    return views, clean
+    return views, list(recorded)
 
 
 def capture_scene(
@@ -128,9 +128,9 @@ def capture_scene(
     scene = compose_scene(scene_config, rng, meshes=meshes, n_objects=n_objects)
     scene.seed = seed
     look = sample_look(scene, render, rng)
-    views, clean = render_capture(scene, look, trajectory, render, rng, progress)
+    views, recorded = render_capture(scene, look, trajectory, render, rng, progress)
     out = Path(out)
-    write_views(out, views, clean)
+    write_views(out, views, recorded)
     scene.save(out, extra={"look": look.to_json()})
     contact_sheet(views, out / "contact_sheet.png")
     return scene, views

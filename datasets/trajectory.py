@@ -1,7 +1,9 @@
 """Capture trajectories of the wrist camera, and the pose noise of a real arm.
 
 Two presets: Evo-NeRF A.2's three sweeps about the workspace centre (52 views recorded on the real
-robot) and RGBGrasp's 90° approach arc that ends above the objects with fewer than 10 views.
+robot) and RGBGrasp's 90° approach arc that ends above the objects with fewer than 10 views. Two
+kinds of noise, kept apart: viewpoint randomisation (recorded with the view) and pose error (not
+recorded: where the camera really was differs from where the robot believes it was).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from configs import InputError
 from evonerf.camera import look_at
 
-__all__ = ["TrajectoryConfig", "capture_poses", "perturb_pose", "intrinsics"]
+__all__ = ["TrajectoryConfig", "capture_poses", "view_poses", "intrinsics"]
 
 
 @dataclass
@@ -49,10 +51,19 @@ class TrajectoryConfig:
     """image height, pixels — 720 on the real robot (Evo-NeRF A.2); 90 in the cpu preset"""
     fov_x_deg: float = 69.0
     """horizontal field of view, degrees — 69°, a RealSense D415-class colour camera (our choice)"""
-    noise_translation_m: float = 0.005
-    """rendered poses move uniformly within ± this on each axis, metres — ±5 mm, Evo-NeRF B"""
-    noise_rotation_deg: float = 5.0
-    """rendered poses turn uniformly within ± this about each axis, degrees — ±5°, Evo-NeRF B"""
+    jitter_translation_m: float = 0.005
+    """viewpoint randomisation: each view moves uniformly within ± this on each axis, metres, and the move is
+    recorded (the NeRF knows it) — ±5 mm, Evo-NeRF B"""
+    jitter_rotation_deg: float = 5.0
+    """viewpoint randomisation: each view turns uniformly within ± this about each axis, degrees, recorded
+    — ±5°, Evo-NeRF B"""
+    pose_error_translation_m: float = 0.001
+    """pose error: the camera really stands up to ± this off its recorded pose on each axis, metres, unknown to
+    the NeRF (extrinsic refinement absorbs it) — ±1 mm, our choice: eye-in-hand calibration residuals of about
+    a millimetre on a repeatable arm"""
+    pose_error_rotation_deg: float = 0.2
+    """pose error: the camera is really turned up to ± this about each axis off its recorded pose, degrees,
+    unknown to the NeRF — ±0.2°, our choice: eye-in-hand calibration residuals are well under a degree"""
 
 
 def intrinsics(config: TrajectoryConfig) -> np.ndarray:
@@ -92,10 +103,18 @@ def capture_poses(config: TrajectoryConfig) -> list[np.ndarray]:
     return [look_at(eye, np.zeros(3)) for eye in eyes]
 
 
-def perturb_pose(T_world_cam: np.ndarray, config: TrajectoryConfig, rng: np.random.Generator) -> np.ndarray:
-    """A copy of the pose moved and turned by uniform noise, as a real arm's pose estimate errs."""
+def _perturb(T_world_cam: np.ndarray, translation_m: float, rotation_deg: float, rng: np.random.Generator):
+    """A copy of the pose turned about its own centre and moved, each by uniform noise within ±."""
     T = np.array(T_world_cam, dtype=np.float64)
-    rotvec = np.radians(rng.uniform(-config.noise_rotation_deg, config.noise_rotation_deg, size=3))
+    rotvec = np.radians(rng.uniform(-rotation_deg, rotation_deg, size=3))
     T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix() @ T[:3, :3]
-    T[:3, 3] += rng.uniform(-config.noise_translation_m, config.noise_translation_m, size=3)
+    T[:3, 3] += rng.uniform(-translation_m, translation_m, size=3)
     return T
+
+
+def view_poses(T_planned: np.ndarray, config: TrajectoryConfig, rng: np.random.Generator):
+    """(recorded, true) `T_world_cam` of one view: the planned pose with its viewpoint randomised (recorded,
+    as Evo-NeRF B's renderer knew its poses), then the pose error of a calibrated arm (not recorded)."""
+    recorded = _perturb(T_planned, config.jitter_translation_m, config.jitter_rotation_deg, rng)
+    true = _perturb(recorded, config.pose_error_translation_m, config.pose_error_rotation_deg, rng)
+    return recorded, true

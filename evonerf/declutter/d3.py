@@ -18,7 +18,7 @@ from datasets.heightmap import gt_heightmap
 from datasets.objects import make_glassware
 from datasets.render import SceneRenderer, sample_look
 from datasets.scene import Scene, SceneObject
-from datasets.trajectory import capture_poses, intrinsics, perturb_pose
+from datasets.trajectory import capture_poses, intrinsics, view_poses
 from evonerf.camera import Camera
 from evonerf.declutter.loop import steps_per_frame
 from evonerf.declutter.table import world_box
@@ -70,11 +70,12 @@ def run_d3(config, net, out: Path, progress: bool = True) -> dict:
     renderer = SceneRenderer(scene, sample_look(scene, config.render, rng), config.render)
     trainer = NeRFTrainer(config.nerf, device=config.device, seed=config.seed)
     K, t = intrinsics(config.trajectory), config.trajectory
-    for T_clean in tqdm(capture_poses(t), desc="d3 capture", unit="frame", disable=not progress):
-        camera = Camera(K, perturb_pose(T_clean, t, rng), t.width_px, t.height_px)
-        trainer.add_frame(renderer.render(camera, int(rng.integers(2**31))).rgb, T_clean, K)
+    for T_planned in tqdm(capture_poses(t), desc="d3 capture", unit="frame", disable=not progress):
+        T_recorded, T_true = view_poses(T_planned, t, rng)
+        camera = Camera(K, T_true, t.width_px, t.height_px)
+        trainer.add_frame(renderer.render(camera, int(rng.integers(2**31))).rgb, T_recorded, K)
         trainer.train(steps_per_frame(config))
-    heightmaps = {"nerf": trainer.render_heightmap(spec), "gt": gt_heightmap(scene, spec)}
+    heightmaps = {"nerf": trainer.render_heightmap(spec.pixel_centres_world()), "gt": gt_heightmap(scene, spec)}
     heatmaps = {name: predict_maps(net, h, config.predict) for name, h in heightmaps.items()}
     result = {"paper": "upside-down ≤ 15 %, upright ≈ 80 % (Evo-NeRF D.3, on NeRF depth)", "peaks": {}}
     for name, heatmap in heatmaps.items():

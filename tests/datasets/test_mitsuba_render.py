@@ -82,15 +82,16 @@ def test_same_seed_gives_byte_identical_scene_folders(tmp_path):
     assert len(capture.frames) == 3
 
 
-def test_images_rendered_from_noisy_poses_recorded_clean(tmp_path):
+def test_viewpoints_are_randomised_and_recorded_but_the_pose_error_is_not(tmp_path):
     capture_scene(tmp_path, 1, SceneConfig(), TINY_TRAJECTORY, TINY_RENDER, n_objects=1, progress=False)
     capture = read_capture(tmp_path)
-    clean = capture_poses(TINY_TRAJECTORY)
-    for frame, T_clean in zip(capture.frames, clean):
-        assert np.allclose(frame.T_world_cam, T_clean, atol=1e-12)
+    planned = capture_poses(TINY_TRAJECTORY)
+    for frame, T_planned in zip(capture.frames, planned):
+        jitter = np.abs(frame.T_world_cam[:3, 3] - T_planned[:3, 3])
+        assert 0 < jitter.max() <= TINY_TRAJECTORY.jitter_translation_m + 1e-12
         T_true = np.asarray(frame.extra["T_world_cam_true"]) @ np.diag([1.0, -1, -1, 1])
-        offset = np.abs(T_true[:3, 3] - T_clean[:3, 3])
-        assert 0 < offset.max() <= TINY_TRAJECTORY.noise_translation_m + 1e-12
+        error = np.abs(T_true[:3, 3] - frame.T_world_cam[:3, 3])
+        assert 0 < error.max() <= TINY_TRAJECTORY.pose_error_translation_m + 1e-12
 
 
 @pytest.mark.skipif(
