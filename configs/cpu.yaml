@@ -3,8 +3,6 @@
 trajectory:
   width_px: 160
   height_px: 90
-render:
-  spp: 32
 radnet:                       # a quarter of the default widths, the U-Net on the halved heightmap: 10x faster training (python -m bench.radnet)
   location_widths: [2, 4, 8, 16]
   location_input_stride: 2

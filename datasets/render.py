@@ -42,8 +42,13 @@ MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0, 1.0])
 class RenderConfig:
     """How views are rendered (Evo-NeRF B's randomisation, sized for a CPU)."""
 
-    spp: int = 32
-    """samples per pixel — 32 in the cpu preset (Evo-NeRF B lowered ray counts to the least that looks real)"""
+    spp: int = 64
+    """samples per pixel — 64, our choice: with the low-discrepancy sampler the table's noise is about 0.005
+    (0.05 with 32 independent samples, which the NeRF fitted as fog); Evo-NeRF B lowered ray counts to the
+    least that looks real"""
+    sampler: Literal["ldsampler", "independent"] = "ldsampler"
+    """Mitsuba's pixel sampler: ldsampler (low-discrepancy; rounds spp up to a power of 4) or independent
+    — our choice: at equal time it leaves the table a third of the independent sampler's noise (measured)"""
     variant: Literal["auto", "scalar_rgb", "llvm_ad_rgb"] = "scalar_rgb"
     """Mitsuba variant: scalar_rgb needs no system library, bit-reproducible; auto: llvm_ad_rgb if libLLVM ≥ 16 loads"""
     max_depth: int = 12
@@ -68,19 +73,28 @@ class RenderConfig:
     """radiance of the constant environment that fills shadows — our choice"""
     texture_px: int = 512
     """side of the table's Voronoi texture, pixels — our choice"""
-    table_size_m: float = 3.0
-    """side of the textured table plane, metres — our choice: it fills every view of the trajectory"""
+    texture_tile_m: float = 0.5
+    """side of the table that one texture tile covers, metres (the tiles repeat seamlessly) — our choice: its
+    fine Voronoi cells are 2–3.5 cm, several pixels in every view, as a real table's grain gives a NeRF texture
+    to triangulate; stretched over the whole table they were 10 cm and the table was nearly textureless"""
+    table_size_m: float = 2.0
+    """side of the textured table plane, metres — our choice: it fills the trajectory's views and lies inside the
+    NeRF's 2 m scene box (Evo-NeRF A.1); a 3 m table reached past the box, where the field can explain what the
+    low views see of it only with fog inside (halved the held-out depth error, `python -m bench.depth`)"""
 
     def __post_init__(self):
         """Numbers Mitsuba would reject (or silently misuse), refused with the option that sets them."""
         positive = {"spp": self.spp, "max_depth": self.max_depth, "texture_px": self.texture_px}
         positive |= {"lights_min": self.lights_min, "table_size_m": self.table_size_m, "glass_ior": self.glass_ior}
+        positive |= {"texture_tile_m": self.texture_tile_m}
         for name, value in positive.items():
             if not value > 0:
                 raise ConfigError(f"render.{name} must be positive, got {value!r} (--render.{name.replace('_', '-')})")
         for name in ("haze_probability", "scratch_probability"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"render.{name} is a probability in [0, 1], got {getattr(self, name)!r}")
+        if self.sampler == "ldsampler" and 4 ** round(math.log(self.spp, 4)) != self.spp:
+            raise ConfigError(f"render.spp must be a power of 4 (16, 64, 256) for the ldsampler, got {self.spp}")
         if self.lights_max < self.lights_min or self.total_intensity_max < self.total_intensity_min:
             raise ConfigError("render: each *_max must be at least its *_min (lights, total_intensity)")
 
@@ -234,12 +248,21 @@ def _scene_dict(scene: Scene, look: Look, config: RenderConfig, folder: Path) ->
 
     texture = voronoi_background(config.texture_px, np.random.default_rng(look.background_seed))
     half = config.table_size_m / 2
+    tiles = config.table_size_m / config.texture_tile_m
     spec: dict = {
         "type": "scene",
         "table": {
             "type": "rectangle",
             "to_world": mi.ScalarTransform4f().scale([half, half, 1.0]),
-            "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(texture), "raw": False}},
+            "bsdf": {
+                "type": "diffuse",
+                "reflectance": {
+                    "type": "bitmap",
+                    "bitmap": mi.Bitmap(texture),
+                    "raw": False,
+                    "to_uv": mi.ScalarTransform4f().scale([tiles, tiles, 1.0]),
+                },
+            },
         },
         "ambient": {"type": "constant", "radiance": {"type": "rgb", "value": [config.ambient] * 3}},
     }
@@ -261,7 +284,7 @@ def _scene_dict(scene: Scene, look: Look, config: RenderConfig, folder: Path) ->
     return spec
 
 
-def _sensor(camera: Camera, spp: int, centre_samples: bool) -> dict:
+def _sensor(camera: Camera, spp: int, centre_samples: bool, sampler: str = "independent") -> dict:
     import mitsuba as mi
 
     K = camera.K
@@ -273,7 +296,7 @@ def _sensor(camera: Camera, spp: int, centre_samples: bool) -> dict:
     sampler = (
         {"type": "stratified", "sample_count": 1, "jitter": False}
         if centre_samples
-        else {"type": "independent", "sample_count": spp}
+        else {"type": sampler, "sample_count": spp}
     )
     return {
         "type": "perspective",
@@ -342,7 +365,7 @@ class SceneRenderer:
         """RGB (path traced, `config.spp` samples), z-depth and object mask (one ray per pixel centre)."""
         import mitsuba as mi
 
-        sensor = mi.load_dict(_sensor(camera, self.config.spp, centre_samples=False))
+        sensor = mi.load_dict(_sensor(camera, self.config.spp, centre_samples=False, sampler=self.config.sampler))
         linear = np.array(mi.render(self._scene, sensor=sensor, integrator=self._path_tracer, seed=seed))
         gt_sensor = mi.load_dict(_sensor(camera, 1, centre_samples=True))
         gt = np.array(mi.render(self._scene, sensor=gt_sensor, integrator=self._aov, seed=0))

@@ -14,7 +14,7 @@ TINY = {
     "scene": {"n_objects_min": 1, "n_objects_max": 2},
     "dataset": {"n_views": 4, "nerf_steps": 8},
     "trajectory": {"width_px": 32, "height_px": 18},
-    "render": {"spp": 2, "texture_px": 32},
+    "render": {"spp": 1, "texture_px": 32},
     "grasps": {"n_grasps_per_pose": 40, "n_robust_samples": 2},
     "heightmap": {"size_px": 32, "metres_per_px": 0.018},
 }
@@ -101,7 +101,7 @@ def test_failed_scene_is_recorded_and_retried_on_request(tmp_path):
 def test_resume_with_another_config_is_refused(two_scenes):
     root, _ = two_scenes
     with pytest.raises(InputError, match="another config"):
-        generate(root / "a", 2, tiny_config(render={"spp": 3}), progress=False)
+        generate(root / "a", 2, tiny_config(render={"spp": 4}), progress=False)
 
 
 def test_ground_truth_only(tmp_path):

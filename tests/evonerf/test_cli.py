@@ -70,7 +70,7 @@ def test_scene_render_smoke(tmp_path):
             "--trajectory.height-px",
             "27",
             "--render.spp",
-            "2",
+            "4",
             "--render.texture-px",
             "64",
         ]
@@ -151,6 +151,8 @@ def test_dataset_grasps_says_why_an_object_has_no_grasp(tmp_path, capsys):
 def test_render_numbers_mitsuba_would_reject_are_refused_by_option(tmp_path, capsys):
     assert main(["scene", "render", "--out", str(tmp_path / "o"), "--render.spp", "-5"]) == 2
     assert "render.spp must be positive, got -5 (--render.spp)" in capsys.readouterr().err
+    assert main(["scene", "render", "--out", str(tmp_path / "o"), "--render.spp", "32"]) == 2
+    assert "must be a power of 4 (16, 64, 256) for the ldsampler, got 32" in capsys.readouterr().err
     assert main(["scene", "render", "--out", str(tmp_path / "o"), "--render.haze-probability", "1.5"]) == 2
     assert "render.haze_probability is a probability in [0, 1], got 1.5" in capsys.readouterr().err
 
