@@ -42,13 +42,27 @@ class NeRFConfig:
     near_m: float = 0.0
     """near distance of ray marching, metres — 0, Evo-NeRF A.1"""
     cone_angle: float = 0.04
-    """step growth with distance (Instant-NGP cone_angle_constant) — 0.04, Evo-NeRF A.3"""
+    """step growth with distance while training (Instant-NGP cone_angle_constant) — 0.04, Evo-NeRF A.3"""
+    render_cone_angle: float = 0.004
+    """step growth with distance when rendering views and their depth — 0.004, Instant-NGP's default: at 0.04 a
+    step 0.55 m from the camera is 2.2 cm long, and the 0.9-transmittance crossing cannot be placed finer
+    than that (median error a quarter step, measured on the analytic sphere)"""
     marching_steps: int = 1024
     """the smallest step is sqrt(3)·box/this — 1024, Instant-NGP's NERF_STEPS"""
     max_step_m: float = 0.05
     """largest ray-marching step, metres — our choice (Instant-NGP caps it at 256× the smallest)"""
     grid_resolution: int = 128
     """occupancy-grid cells per side — 128, Instant-NGP"""
+    occupiable: Literal["box", "table_top"] = "table_top"
+    """where density may be: anywhere in the scene box (Instant-NGP), or where a table-top scene has it — a slab of
+    ± `table_slab_m` about the table plane z = 0 and the workspace column above it (± `workspace_half_m`, up to
+    `depth_max_height_m`) — our choice: with the dataset's 24 views, fog in front of each camera, which no other
+    camera sees, fits the images as well as the surface does (analytic sphere, 24 views: 26 cm median depth error)"""
+    table_slab_m: float = 0.02
+    """half-thickness of the slab about the table plane where the table may hold density, metres — our choice"""
+    workspace_half_m: float = 0.3
+    """half-side of the column above the table where objects may stand, metres — our choice: Evo-NeRF B places
+    objects within ±0.2 m, and the tallest glass stands 0.25 m; the column reaches 0.1 m past the placement"""
     grid_decay: float = 0.95
     """decay of the occupancy grid's running max per update — 0.95, Instant-NGP"""
     grid_threshold: float = 0.01
@@ -93,6 +107,8 @@ class NeRFConfig:
     sparsity_weight: float = 0.0
     """weight of the mean optical thickness σ·δt of each step's ray samples (an L1 density prior) — 0, the papers
     have none; the cpu preset turns it on because without it a thin fog fills free space (measured)"""
+    distortion_weight: float = 0.0
+    """weight of mip-NeRF 360's distortion loss (per-ray weight spread, metres) — 0, the papers have none"""
     depth_transmittance: float = 0.9
     """depth is where transmittance first falls below this — 0.9, Evo-NeRF C.1"""
     depth_max_height_m: float = 0.35

@@ -15,7 +15,6 @@ import numpy as np
 from configs import InputError
 from evonerf.camera import Camera
 from evonerf.nerf.config import EvolveConfig
-from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
 __all__ = ["removal_box", "detect_changes", "Changes", "changed_pixels"]
 
@@ -24,25 +23,17 @@ CHANGE_LEVEL_STEP_M = 0.01
 
 
 def removal_box(
-    footprint_xy: np.ndarray,
-    config: EvolveConfig,
-    grasp: TopDownGrasp | None = None,
-    table_z_m: float = 0.0,
+    footprint_xy: np.ndarray, config: EvolveConfig, table_z_m: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The world box (box_min, box_max), each (3,), that a removed object leaves and a grasp swept.
+    """The world box (box_min, box_max), each (3,), over a footprint that changed, up to `reset_height_m`.
 
     Args:
-        footprint_xy: (P, 2) world x, y of the removed object's footprint (its mesh vertices, or the
-            corners of its outline), metres.
+        footprint_xy: (P, 2) world x, y of what changed: a removed object's footprint (its mesh vertices, or
+            the corners of its outline) and whatever else the robot knows it disturbed (the open jaws), metres.
         config: the `evolve` section (margin, height, depth below the table).
-        grasp: the executed grasp; its open jaws (centre ± width/2 along the closing axis) widen the box.
         table_z_m: world z of the table top.
     """
     points = np.asarray(footprint_xy, dtype=np.float64).reshape(-1, 2)
-    if grasp is not None:
-        axis = np.array([np.cos(grasp.theta), np.sin(grasp.theta)])
-        centre = np.array([grasp.x, grasp.y])
-        points = np.concatenate([points, centre + 0.5 * grasp.width * np.stack([axis, -axis])])
     if points.shape[0] == 0 or not np.isfinite(points).all():
         raise InputError("removal_box: need at least one finite footprint point or a grasp")
     lo = points.min(0) - config.reset_margin_m
@@ -78,7 +69,7 @@ def detect_changes(
     trainer,
     images: list[np.ndarray],
     cameras: list[Camera],
-    spec: HeightmapSpec,
+    grid_xy: tuple[np.ndarray, np.ndarray],
     config: EvolveConfig,
     table_z_m: float = 0.0,
 ) -> Changes:
@@ -94,11 +85,11 @@ def detect_changes(
     Args:
         trainer: a `NeRFTrainer` (only `render` is used).
         images: new (h, w, 3) frames in [0, 1]; cameras: their cameras.
-        spec: the table grid the changes are gathered on.
+        grid_xy: world x and y, each (H, W), of the centres of the table cells the changes are gathered on.
     """
     if len(images) != len(cameras) or not images:
         raise InputError(f"detect_changes: need as many cameras as images, got {len(cameras)} and {len(images)}")
-    x, y = spec.pixel_centres_world()
+    x, y = (np.asarray(a, dtype=np.float64) for a in grid_xy)
     levels = np.arange(CHANGE_LEVEL_STEP_M / 2, config.reset_height_m, CHANGE_LEVEL_STEP_M) + table_z_m
     points = np.stack(
         [np.repeat(x.ravel()[None], levels.size, 0), np.repeat(y.ravel()[None], levels.size, 0)]
@@ -117,7 +108,7 @@ def detect_changes(
         n_seen += seen
         n_flag[seen] += mask[v[seen], u[seen]]
     changed = (n_flag >= config.change_min_views) & (2 * n_flag >= n_seen)
-    changed_xy = changed.reshape(levels.size, *spec.shape).any(0)
+    changed_xy = changed.reshape(levels.size, *x.shape).any(0)
     n, labels = cv2.connectedComponents(changed_xy.astype(np.uint8), connectivity=8)
     boxes = []
     for k in range(1, n):

@@ -6,7 +6,7 @@ import torch
 
 from evonerf.nerf.occupancy import OccupancyGrid
 
-__all__ = ["huber", "sample_tv_points", "tv_loss", "depth_rank_loss"]
+__all__ = ["huber", "sample_tv_points", "tv_loss", "depth_rank_loss", "distortion_loss"]
 
 
 def huber(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tensor:
@@ -60,3 +60,28 @@ def depth_rank_loss(
     d_far = torch.where(a_nearer, depth_b, depth_a)
     hinge = torch.relu(d_near - d_far + margin)[untied]
     return hinge.mean() if hinge.numel() else hinge.sum()
+
+
+def distortion_loss(
+    weights: torch.Tensor, t_starts: torch.Tensor, t_ends: torch.Tensor, ray_indices: torch.Tensor, n_rays: int
+) -> torch.Tensor:
+    """mip-NeRF 360's distortion loss, mean over rays, of packed samples (M,) sorted by ray, distances in metres.
+
+    Σ_ij w_i w_j |m_i − m_j| + ⅓ Σ_i w_i² (t_end,i − t_start,i), m the sample midpoints: small when a ray's
+    weight sits in one short stretch (a surface), large when it is spread (fog in front of the surface).
+    The double sum is 2 Σ_i w_i (m_i W_<i − (wm)_<i), with the exclusive per-ray sums by cumulative sums.
+    """
+    if weights.numel() == 0:
+        return weights.sum()
+    mids = 0.5 * (t_starts + t_ends)
+    counts = torch.bincount(ray_indices, minlength=n_rays)
+    first = (torch.cumsum(counts, 0) - counts)[ray_indices]
+
+    def exclusive(x: torch.Tensor) -> torch.Tensor:
+        cs = torch.cumsum(x.double(), 0)
+        excl = cs - x.double()
+        return (excl - excl[first]).to(x.dtype)
+
+    pairs = 2.0 * weights * (mids * exclusive(weights) - exclusive(weights * mids))
+    own = weights.square() * (t_ends - t_starts) / 3.0
+    return (pairs + own).sum() / max(n_rays, 1)

@@ -51,6 +51,23 @@ class OccupancyGrid(nn.Module):
         self.register_buffer("values", torch.full((g, g, g), UNSEEN))
         self.register_buffer("occupied", torch.zeros((g, g, g), dtype=torch.bool))
         self.register_buffer("pending", torch.zeros((g, g, g), dtype=torch.bool))
+        self.register_buffer("allowed", torch.ones((g, g, g), dtype=torch.bool))
+
+    @torch.no_grad()
+    def allow_only(self, boxes: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Let density exist only in cells that overlap one of the world `boxes` (box_min, box_max): every other
+        cell stays unseen, so it is never sampled and rays cross it as free space."""
+        lo = self.cell_centres() - 0.5 * self.cell_size
+        hi = lo + self.cell_size
+        allowed = torch.zeros(lo.shape[0], dtype=torch.bool, device=lo.device)
+        for box_min, box_max in boxes:
+            b_lo = torch.as_tensor(box_min, dtype=lo.dtype, device=lo.device)
+            b_hi = torch.as_tensor(box_max, dtype=lo.dtype, device=lo.device)
+            allowed |= ((hi > b_lo) & (lo < b_hi)).all(-1)
+        self.allowed.copy_(allowed.reshape(self.allowed.shape))
+        self.values[~self.allowed] = UNSEEN
+        self.pending &= self.allowed
+        self.refresh()
 
     @property
     def cell_size(self) -> float:
@@ -74,7 +91,7 @@ class OccupancyGrid(nn.Module):
         z = p[:, 2]
         u, v = uv[:, 0] / z.clamp(min=1e-9), uv[:, 1] / z.clamp(min=1e-9)
         seen = (z > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        new = seen.reshape(self.values.shape) & (self.values == UNSEEN)
+        new = seen.reshape(self.values.shape) & (self.values == UNSEEN) & self.allowed
         self.values[new] = 0.0
         self.pending |= new
         return int(new.sum())

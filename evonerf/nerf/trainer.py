@@ -23,7 +23,7 @@ from configs import InputError
 from evonerf.camera import Camera
 from evonerf.nerf.config import NeRFConfig
 from evonerf.nerf.field import NeRFField, spherical_harmonics
-from evonerf.nerf.losses import depth_rank_loss, huber, sample_tv_points, tv_loss
+from evonerf.nerf.losses import depth_rank_loss, distortion_loss, huber, sample_tv_points, tv_loss
 from evonerf.nerf.occupancy import UNSEEN, OccupancyGrid
 from evonerf.nerf.optim import FusedAdam
 from evonerf.nerf.proposal import ProposalSampler, interlevel_loss
@@ -34,7 +34,6 @@ from evonerf.nerf.render import (
     step_boundaries,
     transmittance_and_alpha,
 )
-from radnet.heightmap import HeightmapSpec
 
 __all__ = ["NeRFTrainer", "so3_exp"]
 
@@ -42,6 +41,16 @@ log = logging.getLogger(__name__)
 
 _STAGE_STEPS = 32
 """Marching steps evaluated per stage when rendering, between early-termination checks."""
+
+
+def occupiable_boxes(config: NeRFConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """World boxes (box_min, box_max) where `nerf.occupiable: table_top` lets density be: the table slab across
+    the scene box and the workspace column on it."""
+    half, slab, w = config.aabb_size_m / 2, config.table_slab_m, config.workspace_half_m
+    return [
+        (np.array([-half, -half, -slab]), np.array([half, half, slab])),
+        (np.array([-w, -w, -slab]), np.array([w, w, config.depth_max_height_m])),
+    ]
 
 
 def so3_exp(w: torch.Tensor) -> torch.Tensor:
@@ -78,8 +87,14 @@ class NeRFTrainer:
             config.grid_decay,
             config.grid_threshold,
         ).to(self.device)
-        self.boundaries = step_boundaries(
-            config.near_m, 2.0 * math.sqrt(3.0) * config.aabb_size_m, config.cone_angle, self.dt_min, config.max_step_m
+        if config.occupiable == "table_top":
+            self.grid.allow_only(occupiable_boxes(config))
+        elif config.occupiable != "box":
+            raise InputError(f"nerf.occupiable must be box or table_top, got {config.occupiable!r}")
+        far = 2.0 * math.sqrt(3.0) * config.aabb_size_m
+        self.boundaries = step_boundaries(config.near_m, far, config.cone_angle, self.dt_min, config.max_step_m)
+        self.render_boundaries = step_boundaries(
+            config.near_m, far, config.render_cone_angle, self.dt_min, config.max_step_m
         )
         if config.sampler not in ("occupancy", "proposal"):
             raise InputError(f"nerf.sampler must be occupancy or proposal, got {config.sampler!r}")
@@ -237,6 +252,11 @@ class NeRFTrainer:
             return origins, dirs, target, *self._proposal_samples(origins, dirs, self.boundaries, training=True)
         with torch.no_grad():
             t_starts, t_ends, ray_idx = self.grid.sample(origins, dirs, self.boundaries)
+            # Every ray shares one step schedule; unjittered, the field would be fitted only on the shells at those
+            # distances from each camera, and anything between them would be free to hold fog (Instant-NGP jitters too).
+            shift = torch.rand(origins.shape[0], generator=self.generator, device=self.device)[ray_idx]
+            shift = shift * (t_ends - t_starts)
+            t_starts, t_ends = t_starts + shift, t_ends + shift
         if t_starts.numel() > cfg.max_samples_per_batch:  # drop the rays that do not fit whole
             n_rays = int(ray_idx[cfg.max_samples_per_batch])
             keep = ray_idx < n_rays
@@ -271,6 +291,8 @@ class NeRFTrainer:
         loss = huber(rgb, target, cfg.huber_delta)
         if cfg.sparsity_weight:  # fog costs little colour but ends 0.9-transmittance depth early
             loss = loss + cfg.sparsity_weight * (ray_sigmas * (t_ends - t_starts)).mean()
+        if cfg.distortion_weight:  # one compact stretch of weight per ray: no fog in front of the surface
+            loss = loss + cfg.distortion_weight * distortion_loss(weights, t_starts, t_ends, ray_idx, n_rays)
         if cfg.depth_rank_weight > 0:
             loss = loss + cfg.depth_rank_weight * self._depth_rank_term(weights, t_starts, t_ends, ray_idx, n_rays)
         if n_tv:
@@ -427,7 +449,7 @@ class NeRFTrainer:
             rgb (R, 3), opacity (R,), distance (R,) along the ray (NaN where never opaque enough).
         """
         cfg = self.config
-        boundaries = self.boundaries if boundaries is None else boundaries
+        boundaries = self.render_boundaries if boundaries is None else boundaries
         n_all = origins.shape[0]
         rgb = torch.zeros(n_all, 3, device=self.device)
         opacity = torch.zeros(n_all, device=self.device)
@@ -538,14 +560,16 @@ class NeRFTrainer:
         """(H, W) float32 z-depth in metres where transmittance first falls below 0.9; NaN where it never does."""
         return self.render(camera, table_z_m)["depth"]
 
-    def render_heightmap(self, spec: HeightmapSpec, table_z_m: float = 0.0) -> np.ndarray:
+    def render_heightmap(self, grid_xy: tuple[np.ndarray, np.ndarray], table_z_m: float = 0.0) -> np.ndarray:
         """Orthographic top-down heightmap (H, W) float32: height above the table, metres; NaN = no surface.
+
+        `grid_xy` is the world x and y of each cell centre, each (H, W) (`HeightmapSpec.pixel_centres_world()`).
 
         Rays start `depth_max_height_m` above the table (density above is ignored anyway) and step
         down by the smallest marching step (no cone growth for parallel rays) to the table plane: a
         surface below the table is not one a gripper can reach, so it reads as no surface.
         """
-        x, y = spec.pixel_centres_world()
+        x, y = (np.asarray(a, dtype=np.float64) for a in grid_xy)
         top = table_z_m + self.config.depth_max_height_m
         o = np.stack([x.ravel(), y.ravel(), np.full(x.size, top)], -1)
         d = np.tile([0.0, 0.0, -1.0], (x.size, 1))
@@ -557,4 +581,4 @@ class NeRFTrainer:
             table_z_m,
         )
         height = top - out["distance"].cpu().numpy() - table_z_m
-        return height.reshape(spec.shape).astype(np.float32)
+        return height.reshape(x.shape).astype(np.float32)

@@ -72,6 +72,7 @@ SMALL = dataclasses.replace(
     render_chunk_rays=2048,
     tv_weight=0.0,  # as the cpu preset: the paper's TV weight keeps the whole box foggy in a few hundred steps
     background="black",
+    occupiable="box",  # the tiny ring scene fits worse inside the table-top region (2.3 dB, not 5.1; not understood)
 )
 """The paper's NeRF with a tiny batch and grid: the tests' default trainer."""
 

@@ -1,6 +1,7 @@
 """The evolving NeRF: occupancy-masked reset, frames added mid-training, change detection, depth rank."""
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -8,6 +9,8 @@ import torch
 from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, add_views, fitted_sphere_nerf, render_view, ring_cameras
 
 from configs import InputError
+from evonerf.declutter.config import DeclutterConfig
+from evonerf.declutter.loop import reset_boxes
 from evonerf.nerf.config import EvolveConfig
 from evonerf.nerf.depth_prior import distorted_gt_depth
 from evonerf.nerf.evolve import detect_changes, removal_box
@@ -34,7 +37,11 @@ def fitted():
 
 def test_removal_box_holds_the_footprint_and_the_open_jaws():
     grasp = TopDownGrasp(0.3, 0.0, 0.02, 0.0, 0.1)  # jaws open to x = 0.25 and 0.35
-    box_min, box_max = removal_box(SPHERE_FOOTPRINT, EVOLVE, grasp, table_z_m=0.01)
+    before = {1: np.array([[*SPHERE_FOOTPRINT[0], 0.0], [*SPHERE_FOOTPRINT[1], 0.16]])}
+    config = SimpleNamespace(evolve=EVOLVE, declutter=DeclutterConfig())
+    [(box_min, box_max)] = reset_boxes(before, {}, config, grasp)  # the loop knows where the jaws swept
+    assert box_max[0] == pytest.approx(0.35 + EVOLVE.reset_margin_m)
+    box_min, box_max = removal_box(np.concatenate([SPHERE_FOOTPRINT, [[0.25, 0.0], [0.35, 0.0]]]), EVOLVE, 0.01)
     m = EVOLVE.reset_margin_m
     np.testing.assert_allclose(box_min, [SPHERE_FOOTPRINT[0, 0] - m, SPHERE_FOOTPRINT[0, 1] - m, 0.01 - 0.02])
     np.testing.assert_allclose(box_max, [0.35 + m, SPHERE_FOOTPRINT[1, 1] + m, 0.01 + EVOLVE.reset_height_m])
@@ -105,8 +112,10 @@ def test_after_a_reset_the_removed_objects_footprint_renders_as_table(fitted):
     spec = HeightmapSpec(24, 0.01)
     x, y = spec.pixel_centres_world()
     under = np.hypot(x - SPHERE_CENTRE[0], y - SPHERE_CENTRE[1]) < 0.5 * SPHERE_RADIUS
-    assert np.nanmedian(trainer.render_heightmap(spec)[under]) > SPHERE_RADIUS  # the sphere is in the NeRF
-    changes = detect_changes(trainer, new_images, new_cameras, spec, EVOLVE)
+    assert (
+        np.nanmedian(trainer.render_heightmap(spec.pixel_centres_world())[under]) > SPHERE_RADIUS
+    )  # the sphere is in the NeRF
+    changes = detect_changes(trainer, new_images, new_cameras, spec.pixel_centres_world(), EVOLVE)
     # The change is found over the sphere and nowhere far from it.
     far = np.hypot(x - SPHERE_CENTRE[0], y - SPHERE_CENTRE[1]) > 0.2
     assert changes.changed_xy[under].mean() > 0.8 and not changes.changed_xy[far].any()
@@ -115,7 +124,7 @@ def test_after_a_reset_the_removed_objects_footprint_renders_as_table(fitted):
     for image, camera in zip(new_images, new_cameras, strict=True):
         trainer.add_frame(image, camera.T_world_cam, camera.K)
     trainer.train(300)
-    heights = trainer.render_heightmap(spec)
+    heights = trainer.render_heightmap(spec.pixel_centres_world())
     assert np.nanmedian(np.abs(heights[under])) < 0.02  # the table, not a ghost of the 16 cm sphere
 
 

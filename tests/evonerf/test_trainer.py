@@ -30,7 +30,7 @@ def test_tiny_scene_reaches_a_psnr_floor(fitted):
     out = trainer.render(camera)
     mse = float(((out["rgb"] - image) ** 2).mean())
     mse_flat = float(((image.mean((0, 1)) - image) ** 2).mean())  # the best constant colour
-    assert 10 * np.log10(mse_flat / mse) > 5.0  # 7.0 dB measured; a fog that only matches the mean gains ~0
+    assert 10 * np.log10(mse_flat / mse) > 5.0  # 5.05 dB measured; a fog that only matches the mean gains ~0
     assert trainer.n_frames == 24 and trainer.step == 300
 
 
@@ -52,7 +52,7 @@ def test_depth_follows_the_surface(fitted):
 def test_heightmap_is_top_down_height_above_the_table(fitted):
     trainer, _, _ = fitted
     spec = HeightmapSpec(16, 0.01)
-    heights = trainer.render_heightmap(spec)
+    heights = trainer.render_heightmap(spec.pixel_centres_world())
     x, y = spec.pixel_centres_world()
     r = np.hypot(x - SPHERE_CENTRE[0], y - SPHERE_CENTRE[1])
     centre = heights[r < 0.02]
@@ -90,11 +90,9 @@ def test_trainer_runs_on_cuda():
     assert trainer.field.encoding.table.device.type == "cuda" and trainer.grid.values.device.type == "cuda"
 
 
-@pytest.mark.xfail(
-    strict=True, reason="issue 4: after 300 tiny steps fog still ends 0.9-transmittance depth ~12 cm early (measured)"
-)
 def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
-    """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface."""
+    """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface (1.96 cm
+    measured: jittered training samples, depth rendered at Instant-NGP's fine cone angle)."""
     trainer, camera, (_, depth_gt) = fitted
     err = np.abs(trainer.render_depth(camera) - depth_gt)[np.isfinite(depth_gt)]
     assert np.nanmedian(err) < 0.02
