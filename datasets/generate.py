@@ -125,7 +125,7 @@ def _nerf_heightmap(views, clean_poses, config, seed: int) -> np.ndarray:
     for view, T_world_cam in zip(views, clean_poses):
         trainer.add_frame(view.rgb, T_world_cam, view.camera.K)
     trainer.train(config.dataset.nerf_steps, progress=False)
-    return trainer.render_heightmap(HeightmapSpec.from_config(config.heightmap))
+    return trainer.render_heightmap(HeightmapSpec.from_config(config.heightmap).pixel_centres_world())
 
 
 @functools.lru_cache(maxsize=2)

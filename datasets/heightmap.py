@@ -8,7 +8,10 @@ import trimesh
 from datasets.scene import Scene
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["gt_heightmap", "mesh_heightmap"]
+__all__ = ["gt_heightmap", "mesh_heightmap", "footprint_error"]
+
+FOOTPRINT_M = 0.002
+"""a heightmap pixel whose true height exceeds this is on an object's footprint, metres"""
 
 
 def gt_heightmap(scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> np.ndarray:
@@ -32,3 +35,12 @@ def mesh_heightmap(mesh_world: trimesh.Trimesh | None, spec: HeightmapSpec, ceil
         locations, rays, _ = meshes.ray.intersects_location(origins, directions, multiple_hits=False)
         heights[rays] = np.clip(locations[:, 2], 0.0, ceiling_m)
     return heights.reshape(spec.shape).astype(np.float32)
+
+
+def footprint_error(heightmap: np.ndarray, truth: np.ndarray) -> float | None:
+    """Median |heightmap − truth| over the objects' footprints (true height above `FOOTPRINT_M`), metres; a pixel
+    with no surface (NaN) reads as the bare table. None where no object stands."""
+    footprint = truth > FOOTPRINT_M
+    if not footprint.any():
+        return None
+    return float(np.median(np.abs(np.nan_to_num(heightmap, nan=0.0) - truth)[footprint]))

@@ -70,6 +70,13 @@ def _resolve(folder: Path, name: str, suffixes: tuple[str, ...]) -> Path:
     return path
 
 
+def median_error(errors: np.ndarray) -> float | None:
+    """Median of absolute errors, a ray that found no surface (NaN) counting as infinitely wrong."""
+    if errors.size == 0:
+        return None
+    return float(np.median(np.nan_to_num(errors, nan=np.inf)))
+
+
 def _picture(path: Path, panels: list[tuple[str, np.ndarray]]) -> None:
     import matplotlib
 
@@ -115,7 +122,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
     trainer.train(steps, progress=not args.no_progress)
     train_s = time.perf_counter() - start
 
-    sq_err, depth_err, object_err = [], [], []
+    sq_err, object_err, table_err = [], [], []
     for i in held or [0]:
         frame, camera = capture.frames[i], capture.true_camera(i)  # where its depth and mask were rendered
         image = _load_image(_resolve(args.scene_dir, frame.file_path, (".png", ".jpg")))
@@ -125,13 +132,13 @@ def run(args: argparse.Namespace, config: Config) -> None:
         np.save(args.out / f"depth_{i:03d}.npy", out["depth"])
         if frame.depth_path and (args.scene_dir / frame.depth_path).is_file():
             gt = np.load(args.scene_dir / frame.depth_path)
-            err = out["depth"] - gt
-            valid = np.isfinite(gt)
-            depth_err.append(np.where(np.isfinite(err), err, np.nan)[valid])
+            err = np.abs(out["depth"] - gt)
+            on_object = np.zeros(gt.shape, bool)
             if frame.mask_path and (args.scene_dir / frame.mask_path).is_file():
-                mask = _load_mask(args.scene_dir / frame.mask_path)
-                object_err.append(np.where(np.isfinite(err), err, np.nan)[valid & mask])
-            panels.append(("|depth error| (m)", np.abs(err)))
+                on_object = _load_mask(args.scene_dir / frame.mask_path)
+            object_err.append(err[np.isfinite(gt) & on_object])
+            table_err.append(err[np.isfinite(gt) & ~on_object])
+            panels.append(("|depth error| (m)", err))
         _picture(args.out / f"view_{i:03d}.png", panels)
         import cv2
 
@@ -139,26 +146,26 @@ def run(args: argparse.Namespace, config: Config) -> None:
         cv2.imwrite(str(args.out / f"rgb_{i:03d}.png"), cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR))
     trainer.save_field(args.out / "field.pt")  # `evonerf nerf render` renders it again at any camera
     spec = HeightmapSpec.from_config(config.heightmap)
-    heightmap = trainer.render_heightmap(spec)
+    heightmap = trainer.render_heightmap(spec.pixel_centres_world())
     np.save(args.out / "heightmap.npy", heightmap)
-    _picture(args.out / "heightmap.png", [("heightmap (m above table)", heightmap)])
+    panels = [("heightmap (m above table)", heightmap)]
+    heightmap_err = None
+    if (args.scene_dir / "scene.json").is_file():  # a simulated capture: its meshes give the true heights
+        from datasets.heightmap import footprint_error, gt_heightmap
+        from datasets.scene import Scene
 
-    def rmse(errs):
-        e = np.concatenate(errs) if errs else np.array([])
-        return float(np.sqrt(np.nanmean(e**2))) if np.isfinite(e).any() else None
-
-    def mae(errs):
-        e = np.concatenate(errs) if errs else np.array([])
-        return float(np.nanmean(np.abs(e))) if np.isfinite(e).any() else None
+        truth = gt_heightmap(Scene.load(args.scene_dir), spec, config.nerf.depth_max_height_m)
+        heightmap_err = footprint_error(heightmap, truth)
+        panels += [("true heights (m)", truth), ("|error| (m)", np.abs(np.nan_to_num(heightmap, nan=0.0) - truth))]
+    _picture(args.out / "heightmap.png", panels)
 
     mse = float(np.concatenate(sq_err).mean())
-    all_depth = np.concatenate(depth_err) if depth_err else np.array([])
     metrics = {
         "psnr": -10.0 * math.log10(max(mse, 1e-10)),
-        "depth_rmse_m": rmse(depth_err),
-        "depth_mae_m": mae(depth_err),
-        "depth_rmse_objects_m": rmse(object_err),
-        "depth_missing_fraction": float(np.isnan(all_depth).mean()) if all_depth.size else None,
+        "depth_median_error_objects_m": median_error(np.concatenate(object_err)) if object_err else None,
+        "depth_median_error_table_m": median_error(np.concatenate(table_err)) if table_err else None,
+        "heightmap_median_error_footprints_m": heightmap_err,
+        "depth_transmittance": config.nerf.depth_transmittance,
         "train_s": train_s,
         "steps": steps,
         "points_per_s": trainer.points_trained / max(trainer.train_seconds, 1e-9),
@@ -169,12 +176,14 @@ def run(args: argparse.Namespace, config: Config) -> None:
     configs.atomic_write(args.out / "metrics.json", json.dumps(metrics, indent=1))
 
     def metres(value):
-        return f"{value:.3f} m" if value is not None else "n/a (no ground-truth depth)"
+        return f"{100 * value:.1f} cm" if value is not None else "n/a"
 
     print(
         f"fitted {steps} steps in {train_s:.0f} s on {trainer.n_frames} frames; "
-        f"held-out PSNR {metrics['psnr']:.1f} dB, depth RMSE {metres(metrics['depth_rmse_m'])} "
-        f"(objects {metres(metrics['depth_rmse_objects_m'])})"
+        f"held-out PSNR {metrics['psnr']:.1f} dB; "
+        f"median |depth error| objects {metres(metrics['depth_median_error_objects_m'])}, "
+        f"table {metres(metrics['depth_median_error_table_m'])}; "
+        f"heightmap over footprints {metres(heightmap_err)}"
     )
     print(f"pictures: {args.out / 'heightmap.png'}, {args.out}/view_*.png; numbers: {args.out / 'metrics.json'}")
     print(f"field: {args.out / 'field.pt'} (evonerf nerf render {args.out} --cameras DIR --out OUT)")

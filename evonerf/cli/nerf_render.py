@@ -40,7 +40,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
         cv2.imwrite(str(args.out / f"rgb_{i:03d}.png"), cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR))
         np.save(args.out / f"depth_{i:03d}.npy", out["depth"])
         _picture(args.out / f"view_{i:03d}.png", [("rendered", out["rgb"].clip(0, 1)), ("depth (m)", out["depth"])])
-    heightmap = trainer.render_heightmap(HeightmapSpec.from_config(config.heightmap))
+    heightmap = trainer.render_heightmap(HeightmapSpec.from_config(config.heightmap).pixel_centres_world())
     np.save(args.out / "heightmap.npy", heightmap)
     _picture(args.out / "heightmap.png", [("heightmap (m above table)", heightmap)])
     print(f"rendered {len(capture.frames)} views of a field trained {trainer.step} steps")

@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from configs import InputError
+from datasets.heightmap import footprint_error, gt_heightmap
 from datasets.library import TopDownLabels
 from datasets.scene import resting_side
-from datasets.trajectory import capture_poses, intrinsics, perturb_pose
+from datasets.trajectory import capture_poses, intrinsics, view_poses
 from evonerf.camera import Camera
 from evonerf.declutter.methods import build_method
 from evonerf.declutter.table import SimTable
@@ -53,6 +54,15 @@ def steps_per_frame(config) -> int:
     return int(math.floor(c.frame_interval_s / c.nerf_step_s + 1e-9))
 
 
+def _open_jaws_xy(grasp) -> np.ndarray:
+    """(2, 2) world x, y of a top-down grasp's open jaw tips (centre ± width/2 along the closing axis); (0, 2)
+    for no grasp."""
+    if grasp is None:
+        return np.zeros((0, 2))
+    axis = np.array([np.cos(grasp.theta), np.sin(grasp.theta)])
+    return np.array([grasp.x, grasp.y]) + 0.5 * grasp.width * np.stack([axis, -axis])
+
+
 def reset_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], config, grasp=None):
     """World boxes (box_min, box_max) to reset after an attempt, each from `evonerf.nerf.evolve.removal_box`.
 
@@ -68,7 +78,7 @@ def reset_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], con
     for object_id, box in before.items():
         now = after.get(object_id)
         if now is None:
-            boxes.append(removal_box(box[:, :2], config.evolve, grasp))
+            boxes.append(removal_box(np.concatenate([box[:, :2], _open_jaws_xy(grasp)]), config.evolve))
         elif np.abs(now - box).max() > config.declutter.moved_tolerance_m:
             boxes += [removal_box(b[:, :2], config.evolve) for b in (box, now)]
     return boxes
@@ -157,14 +167,10 @@ def run_round(
             perception.begin_pass()
             steps_before = perception.steps
             compute_s += time.perf_counter() - start
-            for T_clean in clean_poses:
-                camera = Camera(
-                    K,
-                    perturb_pose(T_clean, config.trajectory, rng),
-                    config.trajectory.width_px,
-                    config.trajectory.height_px,
-                )
-                perception.observe(table, camera, T_clean, int(rng.integers(2**31)))
+            for T_planned in clean_poses:
+                T_recorded, T_true = view_poses(T_planned, config.trajectory, rng)
+                camera = Camera(K, T_true, config.trajectory.width_px, config.trajectory.height_px)
+                perception.observe(table, camera, T_recorded, int(rng.integers(2**31)))
                 frames += 1
                 start = time.perf_counter()
                 perception.train(n_steps)
@@ -184,7 +190,9 @@ def run_round(
             heightmap = perception.heightmap(table)
             grasps, _ = method.planner.plan(heightmap, spec)
             compute_s += time.perf_counter() - start
+            heightmap_error = footprint_error(heightmap, gt_heightmap(table.scene(), spec))
             record.update(
+                heightmap_error_m=None if heightmap_error is None else round(heightmap_error, 6),
                 frames_captured=frames,
                 early_stopped=frames < len(clean_poses),
                 nerf_steps=perception.steps - steps_before,

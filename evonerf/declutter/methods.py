@@ -58,7 +58,7 @@ class NeRFPerception:
         return 0 if self.trainer is None else self.trainer.step
 
     def heightmap(self, table) -> np.ndarray:
-        return self.trainer.render_heightmap(self.spec)
+        return self.trainer.render_heightmap(self.spec.pixel_centres_world())
 
     def scene_changed(self, boxes: list[np.ndarray]) -> None:
         # the occupancy-masked reset: the boxes' cells are emptied and old frames stop training rays through them

@@ -38,7 +38,13 @@ def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
         ),
         "mean_capture_seconds_per_grasp": float(np.mean([g["capture_s"] for g in grasps])) if attempts else None,
         "mean_compute_seconds_per_grasp": float(np.mean([g["compute_s"] for g in grasps])) if attempts else None,
+        "median_heightmap_error_m": float(np.median(errors)) if (errors := _heightmap_errors(grasps)) else None,
     }
+
+
+def _heightmap_errors(grasps: list[dict]) -> list[float]:
+    """Each attempt's median |heightmap error| over the footprints of the objects on the table (old records lack it)."""
+    return [g["heightmap_error_m"] for g in grasps if g.get("heightmap_error_m") is not None]
 
 
 def metrics(grasps: list[dict], rounds: list[dict]) -> dict:

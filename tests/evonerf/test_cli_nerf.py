@@ -40,7 +40,7 @@ def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
     assert main(argv) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 2 and metrics["heldout_frames"] == [4]
-    assert np.isfinite(metrics["psnr"]) and metrics["depth_rmse_m"] is not None
+    assert np.isfinite(metrics["psnr"]) and metrics["depth_median_error_table_m"] is not None
     assert (out / "config.yaml").is_file() and (out / "view_004.png").is_file() and (out / "heightmap.npy").is_file()
     assert np.load(out / "heightmap.npy").shape == (8, 8)
     assert f"pictures: {out / 'heightmap.png'}" in capsys.readouterr().out

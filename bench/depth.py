@@ -1,0 +1,87 @@
+"""NeRF depth accuracy on rendered glass: `evonerf nerf fit` on capture folders; prints one JSON object.
+
+For each folder (rendered first with `evonerf scene render` when `--seeds` names scenes that are not
+there yet): the median |0.9-transmittance depth error| on object and on table pixels of the held-out
+views, the heightmap's median error over the objects' footprints, and the fit's time. Options after
+`--` go to `evonerf nerf fit` and `evonerf scene render` as they are (`--nerf.tv-weight 0`,
+`--render.spp 64`), so each row of a comparison is one command.
+
+    .venv/bin/python -m bench.depth --seeds 101 102 103 104 105 --work runs/depth [-- --nerf.steps 1000]
+    .venv/bin/python -m bench.depth --captures runs/s3 runs/s4
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import statistics
+import sys
+from pathlib import Path
+
+FIGURES = (
+    "depth_median_error_objects_m",
+    "depth_median_error_table_m",
+    "heightmap_median_error_footprints_m",
+    "psnr",
+    "train_s",
+)
+
+
+def _cli(argv: list[str]) -> None:
+    from evonerf.cli import main
+
+    with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
+        code = main(argv)
+    if code != 0:
+        raise SystemExit(f"failed: evonerf {' '.join(argv)}")
+
+
+def _split(overrides: list[str], prefixes: tuple[str, ...]) -> list[str]:
+    """The `--section.name value` pairs whose section the command reads."""
+    picked = []
+    for flag, value in zip(overrides[::2], overrides[1::2], strict=True):
+        if flag.lstrip("-").split(".")[0] in prefixes:
+            picked += [flag, value]
+    return picked
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="*", default=[], help="scene seeds to render (if absent) and fit")
+    parser.add_argument("--captures", type=Path, nargs="*", default=[], help="capture folders to fit as they are")
+    parser.add_argument("--work", type=Path, default=Path("runs/depth"), help="folder of the scenes and fits")
+    parser.add_argument("--tag", default="default", help="name of this configuration's fit folders")
+    parser.add_argument("--objects", type=int, default=3, help="objects per rendered scene")
+    parser.add_argument("--views", type=int, default=24, help="views per rendered scene (the dataset's 24)")
+    parser.add_argument("--steps", type=int, default=1000, help="NeRF steps per fit")
+    parser.add_argument("overrides", nargs="*", help="after --: config options, e.g. --nerf.tv-weight 0")
+    args = parser.parse_args()
+    scene_options = _split(args.overrides, ("scene", "render", "trajectory", "seed"))
+    fit_options = _split(args.overrides, ("nerf", "heightmap", "device", "seed"))
+    folders = list(args.captures)
+    for seed in args.seeds:
+        folder = args.work / "scenes" / f"seed{seed}"
+        if not (folder / "transforms.json").is_file():
+            argv = ["scene", "render", "--out", str(folder), "--seed", str(seed), "--objects", str(args.objects)]
+            _cli(argv + ["--views", str(args.views), "--no-progress", *scene_options])
+        folders.append(folder)
+    if not folders:
+        parser.error("name --seeds or --captures")
+    rows = {}
+    for folder in folders:
+        run = args.work / "fits" / args.tag / folder.name
+        _cli(["nerf", "fit", str(folder), "--out", str(run), "--steps", str(args.steps), "--no-progress", *fit_options])
+        metrics = json.loads((run / "metrics.json").read_text())
+        rows[str(folder)] = {k: metrics[k] for k in FIGURES}
+    median = {k: statistics.median(r[k] for r in rows.values() if r[k] is not None) for k in FIGURES}
+    print(
+        json.dumps(
+            {"tag": args.tag, "steps": args.steps, "overrides": args.overrides, "median": median, "scenes": rows},
+            indent=1,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
