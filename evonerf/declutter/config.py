@@ -54,8 +54,8 @@ class DeclutterConfig:
     """simulated seconds between two captured frames along the trajectory — our choice (52 views in 26 s)"""
     nerf_step_s: float = 0.026
     """simulated seconds one NeRF step takes; between frames the NeRF trains frame_interval_s / this steps —
-    0.026 s: 1000 steps over the 52-view trajectory, what the robot trains in real time (Evo-NeRF B); the cpu
-    preset has the 2-core step time that `python -m bench.nerf` measures"""
+    0.026 s: 1000 steps over the 52-view trajectory, what the robot trains in real time (Evo-NeRF B). The clock
+    stands for a GPU in every preset; a cpu-preset step takes about 0.075 s on 2 cores (`python -m bench.depth`)"""
     early_stop_confidence: float = 0.7
     """capture stops once Rad-Net's best grasp on the 0.9-transmittance heightmap is at least this confident
     (calibrated: the chance its label holds) — 0.7, chosen on 300 held-out ground-truth scenes

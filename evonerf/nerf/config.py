@@ -103,7 +103,8 @@ class NeRFConfig:
     tv_radius_m: float = 0.0003
     """distance of each TV point's neighbour, metres — 0.3 mm, Evo-NeRF A.3"""
     tv_weight: float = 15.0
-    """TV loss scale λ_TV·N (the loss is this / N times the summed differences) — 15/N, Evo-NeRF A.3"""
+    """TV loss scale λ_TV·N (the loss is this / N times the summed differences of optical thickness σ·dt_min, the
+    unit of Instant-NGP's density grid; on σ in 1/m the term was ~300× the photometric loss) — 15/N, Evo-NeRF A.3"""
     sparsity_weight: float = 0.0
     """weight of the mean optical thickness σ·δt of each step's ray samples (an L1 density prior) — 0, the papers
     have none; the cpu preset turns it on because without it a thin fog fills free space (measured)"""

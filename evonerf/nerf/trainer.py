@@ -296,7 +296,10 @@ class NeRFTrainer:
         if cfg.depth_rank_weight > 0:
             loss = loss + cfg.depth_rank_weight * self._depth_rank_term(weights, t_starts, t_ends, ray_idx, n_rays)
         if n_tv:
-            loss = loss + tv_loss(sigmas[sigmas.shape[0] - n_tv :], cfg.tv_weight)
+            # on the optical thickness of the smallest step, σ·dt_min, the unit of Instant-NGP's density grid: on σ
+            # itself (1/m) the TV term of a fitted field is ~300× the photometric loss (measured), and swamps it
+            thickness = sigmas[sigmas.shape[0] - n_tv :] * self.dt_min
+            loss = loss + tv_loss(thickness, cfg.tv_weight)
         if proposal_levels:
             edges = torch.cat([t_starts.reshape(n_rays, -1), t_ends.reshape(n_rays, -1)[:, -1:]], 1)
             field_weights = weights.reshape(n_rays, -1)

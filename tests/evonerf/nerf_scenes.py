@@ -70,7 +70,7 @@ SMALL = dataclasses.replace(
     max_samples_per_batch=12288,
     tv_points=512,
     render_chunk_rays=2048,
-    tv_weight=0.0,  # as the cpu preset: the paper's TV weight keeps the whole box foggy in a few hundred steps
+    tv_weight=0.0,  # at the paper's 15/N the 300 steps of test_trainer end 6.5 cm off the surface, not 2.0 (measured)
     background="black",
     occupiable="box",  # the tiny ring scene fits worse inside the table-top region (2.3 dB, not 5.1; not understood)
 )

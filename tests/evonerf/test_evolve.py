@@ -158,3 +158,21 @@ def test_a_depth_prior_callable_feeds_the_depth_rank_term():
     trainer.train(2)
     with pytest.raises(InputError, match="relative depth"):
         trainer.add_frame(image, camera.T_world_cam, camera.K, relative_depth=prior[:10])
+
+
+def test_distortion_loss_is_mip_nerf_360s_double_sum_and_prefers_one_surface():
+    from evonerf.nerf.losses import distortion_loss
+
+    t_starts = torch.tensor([0.0, 0.1, 0.2, 0.3, 0.0, 0.1])
+    t_ends = t_starts + 0.1
+    rays = torch.tensor([0, 0, 0, 0, 1, 1])
+    weights = torch.tensor([0.1, 0.0, 0.0, 0.8, 0.5, 0.5])
+    mids = 0.5 * (t_starts + t_ends)
+    expected = 0.0
+    for r in (0, 1):
+        w, m, dt = weights[rays == r], mids[rays == r], (t_ends - t_starts)[rays == r]
+        expected += float((w[:, None] * w[None] * (m[:, None] - m[None]).abs()).sum() + (w**2 * dt).sum() / 3)
+    assert distortion_loss(weights, t_starts, t_ends, rays, 2).item() == pytest.approx(expected / 2, rel=1e-6)
+    fog_in_front = distortion_loss(torch.tensor([0.1, 0.0, 0.0, 0.8]), t_starts[:4], t_ends[:4], rays[:4], 1)
+    one_surface = distortion_loss(torch.tensor([0.0, 0.0, 0.0, 0.9]), t_starts[:4], t_ends[:4], rays[:4], 1)
+    assert one_surface < fog_in_front

@@ -68,3 +68,23 @@ def test_sample_marches_occupied_cells_only():
     t_starts, t_ends, idx = grid.sample(o, d, step_boundaries(0, 3, 0, 0.01, 0.01))
     x = o[0, 0] + 0.5 * (t_starts + t_ends)
     assert (idx == 0).all() and (x > 0.5).all() and (x < 0.75).all()
+
+
+def test_cells_outside_the_allowed_boxes_are_never_seen_nor_sampled():
+    grid = _grid()  # 25 cm cells over [-1, 1]^3
+    grid.allow_only([(np.array([-1.0, -1.0, -0.1]), np.array([1.0, 1.0, 0.1]))])  # a slab about z = 0
+    assert grid.allowed[:, :, 3:5].all() and not grid.allowed[:, :, :3].any() and not grid.allowed[:, :, 5:].any()
+    K, T, w, h = _top_camera()
+    grid.mark_visible(K, T, w, h)
+    grid.update(lambda x: torch.full((x.shape[0],), 100.0), True, 0.25, torch.Generator().manual_seed(0))
+    assert grid.occupied[4, 4, 3:5].all() and not grid.occupied[4, 4, 5:].any()
+    # a ray straight down samples only the slab: the dense field above it is free space
+    t_starts, _, _ = grid.sample(torch.tensor([[0.1, 0.1, 0.9]]), torch.tensor([[0.0, 0.0, -1.0]]), _boundaries())
+    heights = 0.9 - t_starts
+    assert t_starts.numel() > 0 and (heights.abs() <= 0.25 + 1e-6).all()
+
+
+def _boundaries():
+    from evonerf.nerf.render import step_boundaries
+
+    return step_boundaries(0.0, 2.0, 0.0, 0.01, 0.01)
