@@ -80,7 +80,8 @@ class RenderConfig:
     table_size_m: float = 2.0
     """side of the textured table plane, metres — our choice: it fills the trajectory's views and lies inside the
     NeRF's 2 m scene box (Evo-NeRF A.1); a 3 m table reached past the box, where the field can explain what the
-    low views see of it only with fog inside (halved the held-out depth error, `python -m bench.depth`)"""
+    low views see of it only with fog inside (with ambient 0.1 as well, it halved the held-out depth error of one
+    scene, `python -m bench.depth`)"""
 
     def __post_init__(self):
         """Numbers Mitsuba would reject (or silently misuse), refused with the option that sets them."""

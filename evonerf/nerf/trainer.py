@@ -501,8 +501,8 @@ class NeRFTrainer:
         )
 
     # -- the fitted field on disk ---------------------------------------------------------------
-    FIELD_VERSION = 1
-    """version of the file `save_field` writes"""
+    FIELD_VERSION = 2
+    """version of the file `save_field` writes (2: the occupancy grid keeps its allowed region)"""
 
     def save_field(self, path: str | Path) -> Path:
         """Write what rendering needs (config, field, occupancy grid, proposal sampler) to `path`, atomically.
