@@ -547,6 +547,75 @@ class NeRFTrainer:
         trainer.step = int(payload["step"])
         return trainer
 
+    # -- everything learned, to resume from -----------------------------------------------------
+    STATE_VERSION = 1
+    """version of `state_dict`'s layout"""
+
+    def state_dict(self) -> dict:
+        """Everything the trainer has learned: frames, refined poses, field, occupancy grid, optimiser moments,
+        random state and the reset history (pixels that no longer train, cells held open). Tensors on the CPU,
+        loadable with `torch.load(..., weights_only=True)`; `load_state_dict` restores it exactly."""
+        import configs
+
+        def cpu(tensors):
+            return [t.detach().cpu() for t in tensors]
+
+        return {
+            "version": self.STATE_VERSION,
+            "nerf": configs.to_dict(self.config),
+            "step": self.step,
+            "points_trained": self.points_trained,
+            "train_seconds": self.train_seconds,
+            "generator": self.generator.get_state(),
+            "field": self.field.state_dict(),
+            "grid": self.grid.state_dict(),
+            "proposal": None if self.proposal is None else self.proposal.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "camera_optimizer": self.camera_optimizer.state_dict(),
+            "images": cpu(self.images),
+            "Ks": cpu(self.Ks),
+            "poses": cpu(self.poses),
+            "pose_deltas": cpu(self.pose_deltas),
+            "relative_depths": [None if d is None else d.cpu() for d in self.relative_depths],
+            "trainable": cpu(self._trainable),
+            "rays_drawn": self.rays_drawn.cpu(),
+            "open_cells": self._open_cells.cpu(),
+            "open_until": self._open_until,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore what `state_dict` returned into this trainer, which must be new (no frames) and built with the
+        same `nerf` config; training on afterwards equals training on from where the state was taken."""
+        import configs
+
+        if not isinstance(state, dict) or state.get("version") != self.STATE_VERSION:
+            raise InputError(f"not a NeRF trainer state of version {self.STATE_VERSION}")
+        if state["nerf"] != configs.to_dict(self.config):
+            raise InputError("the NeRF trainer state was saved with a different nerf config")
+        if self.images:
+            raise InputError("load_state_dict needs a new trainer, this one already has frames")
+        for image, K, pose, depth in zip(state["images"], state["Ks"], state["poses"], state["relative_depths"]):
+            self.add_frame(image.numpy(), pose.numpy().astype(np.float64), K.numpy().astype(np.float64), depth)
+        with torch.no_grad():
+            for delta, saved in zip(self.pose_deltas, state["pose_deltas"]):
+                delta.copy_(saved)
+        self._trainable = [t.to(self.device) for t in state["trainable"]]
+        if self._trainable:
+            self._trainable_stack = torch.stack(self._trainable)
+        self.rays_drawn = state["rays_drawn"].to(self.device)
+        self._open_cells = state["open_cells"].to(self.device)
+        self._open_until = int(state["open_until"])
+        self.field.load_state_dict(state["field"])
+        self.grid.load_state_dict(state["grid"])
+        if self.proposal is not None:
+            self.proposal.load_state_dict(state["proposal"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.camera_optimizer.load_state_dict(state["camera_optimizer"])
+        self.generator.set_state(state["generator"])
+        self.step = int(state["step"])
+        self.points_trained = int(state["points_trained"])
+        self.train_seconds = float(state["train_seconds"])
+
     def render(self, camera: Camera, table_z_m: float = 0.0) -> dict[str, np.ndarray]:
         """Render a pinhole view: rgb (H, W, 3), opacity (H, W), depth (H, W) z-depth metres (NaN = none)."""
         o, d = self._camera_rays(camera)

@@ -176,3 +176,35 @@ def test_distortion_loss_is_mip_nerf_360s_double_sum_and_prefers_one_surface():
     fog_in_front = distortion_loss(torch.tensor([0.1, 0.0, 0.0, 0.8]), t_starts[:4], t_ends[:4], rays[:4], 1)
     one_surface = distortion_loss(torch.tensor([0.0, 0.0, 0.0, 0.9]), t_starts[:4], t_ends[:4], rays[:4], 1)
     assert one_surface < fog_in_front
+
+
+def test_training_on_after_a_restored_state_equals_training_on_without_one(tmp_path):
+    cameras = ring_cameras(6)
+    config = dataclasses.replace(SMALL, tv_weight=15.0, depth_rank_weight=0.1)
+    trainer = NeRFTrainer(config, seed=3)
+    add_views(trainer, cameras[:4])
+    trainer.train(12)
+    trainer.reset_region(*_box())
+    add_views(trainer, cameras[4:])
+    trainer.train(3)
+    torch.save(trainer.state_dict(), tmp_path / "state.pt")
+    restored = NeRFTrainer(config, seed=99)  # a different seed: the saved random state must win
+    restored.load_state_dict(torch.load(tmp_path / "state.pt", weights_only=True))
+    trainer.train(8)
+    restored.train(8)
+    for a, b in zip(trainer.field.parameters(), restored.field.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert torch.equal(trainer.grid.values, restored.grid.values)
+    assert np.array_equal(trainer.refined_pose(5), restored.refined_pose(5))
+    assert torch.equal(trainer.trainable_pixels(0), restored.trainable_pixels(0))
+    assert not trainer.trainable_pixels(0).all()  # the reset history came along
+
+
+def test_a_state_loads_only_into_a_new_trainer_of_its_config():
+    trainer = NeRFTrainer(SMALL, seed=0)
+    add_views(trainer, ring_cameras(2))
+    state = trainer.state_dict()
+    with pytest.raises(InputError, match="different nerf config"):
+        NeRFTrainer(dataclasses.replace(SMALL, lr=0.5)).load_state_dict(state)
+    with pytest.raises(InputError, match="already has frames"):
+        trainer.load_state_dict(state)
