@@ -234,15 +234,27 @@ def resolve(cls: type[T], preset: str | Path = "cpu", overrides: dict | None = N
     return from_dict(cls, data)
 
 
-def atomic_write(path: str | Path, data: str | bytes) -> Path:
-    """Write a file so that a killed job leaves either the old file or the new one, never half."""
+def atomic_write(path: str | Path, data: str | bytes, durable: bool = False) -> Path:
+    """Write a file so that a killed job leaves either the old file or the new one, never half.
+
+    `durable` also flushes it to the disk before returning (what a service acknowledges must survive a crash).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(fd, "wb" if isinstance(data, bytes) else "w") as f:
             f.write(data)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
+        if durable:
+            folder = os.open(path.parent, os.O_RDONLY)
+            try:
+                os.fsync(folder)
+            finally:
+                os.close(folder)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -17,6 +17,7 @@ from evonerf.declutter.config import DeclutterConfig
 from evonerf.nerf.config import EvolveConfig, NeRFConfig
 from evonerf.planners.config import PlannerConfig
 from evonerf.rgbd import RGBDConfig
+from evonerf.service.config import ServiceConfig
 from evonerf.sim.config import SimConfig
 from radnet.config import PredictConfig, RadNetConfig
 from radnet.heightmap import HeightmapConfig
@@ -48,3 +49,4 @@ class Config:
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     declutter: DeclutterConfig = field(default_factory=DeclutterConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)

@@ -96,6 +96,11 @@ class TopDownGrasp:
     confidence: float = 1.0
     """predicted success probability in [0, 1]"""
 
+    def open_jaws_xy(self) -> np.ndarray:
+        """(2, 2) world x, y of the open jaw tips: the centre ± width/2 along the closing axis."""
+        axis = np.array([math.cos(self.theta), math.sin(self.theta)])
+        return np.array([self.x, self.y]) + 0.5 * self.width * np.stack([axis, -axis])
+
     def T_world_grasp(self) -> np.ndarray:
         """(4, 4) pose: x along the closing axis, z along the approach (pointing down)."""
         c, s = math.cos(self.theta), math.sin(self.theta)

@@ -30,6 +30,7 @@ COMMANDS = (
     "evonerf.cli.dataset_generate",
     "evonerf.cli.dataset_show",
     "evonerf.cli.declutter",
+    "evonerf.cli.serve",
 )
 """Modules of the registered subcommands, in the order `--help` lists them."""
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 from pathlib import Path
 
 from evonerf.config import Config
@@ -45,6 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--d3", action="store_true", help="run Evo-NeRF D.3's check instead: 3 upright and 3 upside-down glasses"
     )
+    parser.add_argument(
+        "--service",
+        help="run the evonerf method through a service: its URL, or 'local' to start one on a free loopback port",
+    )
+    parser.add_argument("--token", help="the service's token, if it has one")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -53,6 +60,25 @@ def load_radnet(path: Path | None, device: str = "cpu"):
     import radnet
 
     return radnet.load(path, map_location=device)
+
+
+@contextlib.contextmanager
+def _service(args: argparse.Namespace):
+    """The client of --service (a local one started and stopped around the run), or None."""
+    if args.service is None:
+        yield None
+        return
+    from evonerf.client import Client
+    from evonerf.declutter.remote import LocalService
+
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line a request
+    if args.service != "local":
+        client = Client(args.service, args.token)
+        client.health()  # an unreachable service fails before the first round
+        yield client
+        return
+    with LocalService(args.out / "service", args.checkpoint, args.preset) as local:
+        yield Client(local.url)
 
 
 def _apply_arguments(args: argparse.Namespace, config: Config) -> None:
@@ -90,7 +116,8 @@ def run(args: argparse.Namespace, config: Config) -> None:
         return
     plan_rounds(config)  # bad methods or counts fail before the checkpoint loads
     net = load_radnet(args.checkpoint, config.device)
-    summary = run_declutter(config, net, args.out, meshes, args.preset, progress=not args.no_progress)
+    with _service(args) as client:
+        summary = run_declutter(config, net, args.out, meshes, args.preset, not args.no_progress, client)
     print((args.out / "summary.md").read_text())
     print("Cells are successes / grasps executed (Table 1) and objects cleared (Table 2). The methods:")
     for method in summary:

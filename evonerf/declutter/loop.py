@@ -54,15 +54,6 @@ def steps_per_frame(config) -> int:
     return int(math.floor(c.frame_interval_s / c.nerf_step_s + 1e-9))
 
 
-def _open_jaws_xy(grasp) -> np.ndarray:
-    """(2, 2) world x, y of a top-down grasp's open jaw tips (centre ± width/2 along the closing axis); (0, 2)
-    for no grasp."""
-    if grasp is None:
-        return np.zeros((0, 2))
-    axis = np.array([np.cos(grasp.theta), np.sin(grasp.theta)])
-    return np.array([grasp.x, grasp.y]) + 0.5 * grasp.width * np.stack([axis, -axis])
-
-
 def reset_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], config, grasp=None):
     """World boxes (box_min, box_max) to reset after an attempt, each from `evonerf.nerf.evolve.removal_box`.
 
@@ -75,10 +66,11 @@ def reset_boxes(before: dict[int, np.ndarray], after: dict[int, np.ndarray], con
         grasp: the executed `TopDownGrasp`, or None.
     """
     boxes = []
+    jaws = np.zeros((0, 2)) if grasp is None else grasp.open_jaws_xy()
     for object_id, box in before.items():
         now = after.get(object_id)
         if now is None:
-            boxes.append(removal_box(np.concatenate([box[:, :2], _open_jaws_xy(grasp)]), config.evolve))
+            boxes.append(removal_box(np.concatenate([box[:, :2], jaws]), config.evolve))
         elif np.abs(now - box).max() > config.declutter.moved_tolerance_m:
             boxes += [removal_box(b[:, :2], config.evolve) for b in (box, now)]
     return boxes
@@ -107,6 +99,7 @@ def run_round(
     picture_dir: Path | None = None,
     progress=None,
     labels=None,
+    service=None,
 ) -> tuple[list[dict], dict]:
     """Run one round; returns its grasp records (one per attempt) and its round record.
 
@@ -121,6 +114,7 @@ def run_round(
         picture_dir: where the per-grasp pictures go (None: no pictures).
         progress: a tqdm bar to post the round's state to, or None.
         labels: the `TopDownLabels` store for coverage and the `label` method; None makes one for this round.
+        service: an `evonerf.client.Client`: the `evonerf` method runs in the service it talks to.
     """
     c = config.declutter
     key = {"method": method_name, "capture": capture, "scene": scene}
@@ -137,7 +131,13 @@ def run_round(
         c,
         meshes,
     )
-    method = build_method(method_name, config, net, _seed(config.seed, scene, method_name), table, labels)
+    seed = _seed(config.seed, scene, method_name)
+    if service is not None and method_name == "evonerf":
+        from evonerf.declutter.remote import service_method
+
+        method = service_method(service, config, seed)
+    else:
+        method = build_method(method_name, config, net, seed, table, labels)
     K = intrinsics(config.trajectory)
     clean_poses = capture_poses(config.trajectory) if method.perception.takes_frames else []
     kinds = [table.kind(i) for i in sorted(table.world.bodies)]
@@ -221,7 +221,7 @@ def run_round(
                 )
                 record["reason"] = "no_grasp"
             changed = reset_boxes(before, table.boxes(), config, grasp)
-            perception.scene_changed(changed)
+            perception.after_grasp(grasp, record["success"], changed)
             failed_here = [] if changed else failed_here + ([grasp] if grasp is not None else [])
             record["compute_s"] = round(compute_s, 3)
             failures_in_row = 0 if record["success"] else failures_in_row + 1
@@ -229,7 +229,7 @@ def run_round(
                 from evonerf.declutter.report import grasp_picture
 
                 name = f"{method_name}_{capture}_scene{scene:03d}_grasp{attempt:02d}.png"
-                grasp_picture(picture_dir / name, heightmap, method.judge, spec, grasp, record)
+                grasp_picture(picture_dir / name, heightmap, method.judge.heatmap(heightmap), spec, grasp, record)
                 record["picture"] = f"{picture_dir.name}/{name}"
             records.append(record)
             log.debug("round %s attempt %d: %s", key, attempt, record["reason"])
@@ -238,6 +238,8 @@ def run_round(
                 break
     finally:
         table.close()
+        if hasattr(method.perception, "close"):
+            method.perception.close()
     successes = sum(r["success"] for r in records)
     round_record = dict(
         key,

@@ -10,7 +10,8 @@
 | `rgbd` | a simulated depth sensor that misreads glass, views fused | Rad-Net |
 
 Every perception takes the frames of a capture pass (`observe`), trains between them (`train`), and renders the
-top-down heightmap Rad-Net reads (`heightmap`); `scene_changed` tells it where objects left or moved.
+top-down heightmap Rad-Net reads (`heightmap`); `after_grasp` tells it what was executed and where objects
+left or moved. `evonerf.declutter.remote` runs the evolving NeRF and Rad-Net in a service instead.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ class NeRFPerception:
     def heightmap(self, table) -> np.ndarray:
         return self.trainer.render_heightmap(self.spec.pixel_centres_world())
 
-    def scene_changed(self, boxes: list[np.ndarray]) -> None:
+    def after_grasp(self, grasp, success: bool, boxes: list[np.ndarray]) -> None:
         # the occupancy-masked reset: the boxes' cells are emptied and old frames stop training rays through them
         if self.evolving and self.trainer is not None:
             for lo, hi in boxes:
@@ -98,7 +99,7 @@ class RGBDPerception:
 
         return fuse_heightmaps(self.views) if self.views else np.full(self.spec.shape, np.nan, np.float32)
 
-    def scene_changed(self, boxes: list[np.ndarray]) -> None:
+    def after_grasp(self, grasp, success: bool, boxes: list[np.ndarray]) -> None:
         pass
 
 
@@ -123,7 +124,7 @@ class OraclePerception:
     def heightmap(self, table) -> np.ndarray:
         return gt_heightmap(table.scene(), self.spec, self.ceiling_m)
 
-    def scene_changed(self, boxes: list[np.ndarray]) -> None:
+    def after_grasp(self, grasp, success: bool, boxes: list[np.ndarray]) -> None:
         pass
 
 

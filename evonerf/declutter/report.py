@@ -156,24 +156,22 @@ def bar_chart(summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _draw_grasp(ax, grasp, spec) -> None:
+def draw_grasp(ax, grasp, spec, color: str = "red") -> None:
+    """Draw a grasp's jaws on an axes that shows a heightmap of `spec`."""
     u, v = spec.world_to_pixel(grasp.x, grasp.y)
     half = grasp.width / 2 / spec.metres_per_px
     du, dv = half * math.cos(grasp.theta), -half * math.sin(grasp.theta)
-    ax.plot([u - du, u + du], [v - dv, v + dv], "-", color="red", lw=2)
-    ax.plot([u - du, u + du], [v - dv, v + dv], "s", color="red", ms=5)
+    ax.plot([u - du, u + du], [v - dv, v + dv], "-", color=color, lw=2)
+    ax.plot([u - du, u + du], [v - dv, v + dv], "s", color=color, ms=5)
 
 
-def grasp_picture(path: Path, heightmap_m: np.ndarray, judge, spec, grasp, record: dict) -> None:
+def grasp_picture(path: Path, heightmap_m: np.ndarray, heatmap: np.ndarray, spec, grasp, record: dict) -> None:
     """Heightmap, Rad-Net's location heatmap and the chosen grasp, titled with the outcome."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from radnet.inference import predict_maps
-
-    heatmap = predict_maps(judge.net, heightmap_m, judge.config)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 2, figsize=(8, 4))
     im = axes[0].imshow(heightmap_m, cmap="viridis", vmin=0)
@@ -184,7 +182,7 @@ def grasp_picture(path: Path, heightmap_m: np.ndarray, judge, spec, grasp, recor
     axes[1].set_title("Rad-Net heatmap")
     for ax in axes:
         if grasp is not None:
-            _draw_grasp(ax, grasp, spec)
+            draw_grasp(ax, grasp, spec)
         ax.axis("off")
     outcome = "success" if record["success"] else f"failed ({record['reason']})"
     kind = record.get("object_kind") or "no object"

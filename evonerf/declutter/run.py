@@ -74,8 +74,12 @@ def _append(path: Path, records: list[dict]) -> None:
         os.fsync(f.fileno())
 
 
-def run_declutter(config, net, out: Path, meshes=None, preset: str = "cpu", progress: bool = True) -> dict:
+def run_declutter(
+    config, net, out: Path, meshes=None, preset: str = "cpu", progress: bool = True, service=None
+) -> dict:
     """Run (or resume) every round of `config.declutter` into `out`; returns the metrics.
+
+    `service` (an `evonerf.client.Client`) runs the `evonerf` method in the service it talks to.
 
     Raises:
         InputError: `out` holds a run made with a different config, or the config is not runnable.
@@ -107,7 +111,7 @@ def run_declutter(config, net, out: Path, meshes=None, preset: str = "cpu", prog
         log.info("%s already holds all %d rounds: nothing was run (use a new --out to run again)", out, len(planned))
     bar = tqdm(todo, desc="declutter", unit="round", disable=not progress)
     for method, capture, scene in bar:
-        new_grasps, new_round = run_round(config, net, method, capture, scene, meshes, pictures, bar, labels)
+        new_grasps, new_round = run_round(config, net, method, capture, scene, meshes, pictures, bar, labels, service)
         _append(out / "grasps.jsonl", new_grasps)
         _append(out / "rounds.jsonl", [new_round])
         grasps += new_grasps

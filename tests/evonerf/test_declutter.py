@@ -264,7 +264,7 @@ def test_a_removed_object_renders_as_empty_table_after_the_reset_and_a_few_frame
     assert np.nanmedian(perception.heightmap(table)[under]) > SPHERE_RADIUS  # the sphere's top is 0.16 m up
     before = {1: np.stack([SPHERE_CENTRE - SPHERE_RADIUS, SPHERE_CENTRE + SPHERE_RADIUS])}
     table.sphere = False  # grasped and lifted away
-    perception.scene_changed(reset_boxes(before, {}, config))
+    perception.after_grasp(None, True, reset_boxes(before, {}, config))
     perception.begin_pass()
     for camera in new_cameras:
         perception.observe(table, camera, camera.T_world_cam, 0)
