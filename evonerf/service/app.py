@@ -315,7 +315,8 @@ def create_app(service: Service) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request, exc: RequestValidationError):
         first = exc.errors()[0]
-        field = ".".join(str(p) for p in first["loc"] if p != "body") or "body"
+        field = "body" if first["type"] == "json_invalid" else ".".join(str(p) for p in first["loc"] if p != "body")
+        field = field or "body"
         return error(422, field, f"{field}: {first['msg']}")
 
     @app.exception_handler(Exception)

@@ -283,10 +283,9 @@ class Session:
 
     def heatmap(self, plan: Plan) -> np.ndarray:
         """Rad-Net's location heatmap of `plan`'s heightmap (computed once)."""
-        from radnet.inference import predict_maps
-
         if plan.heatmap is None:
-            plan.heatmap = predict_maps(self.radnet.net, plan.heightmap, self.radnet.config)
+            seen = np.isfinite(plan.heightmap).any()  # a fresh NeRF has seen nothing yet: nothing to grasp
+            plan.heatmap = self.radnet.heatmap(plan.heightmap) if seen else np.zeros(self.spec.shape, np.float32)
         return plan.heatmap
 
     def checkpoint(self, force: bool = False) -> bool:
