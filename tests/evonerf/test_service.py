@@ -9,6 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
+import torch
 import yaml
 from nerf_scenes import render_view, ring_cameras
 
@@ -49,6 +50,13 @@ def _config() -> Config:
     return configs.from_dict(Config, configs.merge(configs.load_preset("cpu"), TINY))
 
 
+def _net() -> RadNet:
+    """An untrained Rad-Net, the same whatever ran before (it draws from torch's global generator)."""
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        return RadNet(_config().radnet)
+
+
 def _pose(view: int) -> np.ndarray:
     return CAMERAS[view % len(CAMERAS)].T_world_cam
 
@@ -72,7 +80,7 @@ def _frame(seed: int = 0, image=None, pose=None, encoding="npy") -> dict:
 @pytest.fixture()
 def api(tmp_path):
     config = _config()
-    service = Service(tmp_path / "state", config, RadNet(config.radnet))
+    service = Service(tmp_path / "state", config, _net())
     with TestClient(create_app(service)) as client:
         yield client, service
 
@@ -190,7 +198,7 @@ def test_sessions_are_isolated(api):
 
 def test_with_a_token_every_request_needs_it(tmp_path):
     config = _config()
-    service = Service(tmp_path, config, RadNet(config.radnet), token="s3cret")
+    service = Service(tmp_path, config, _net(), token="s3cret")
     with TestClient(create_app(service)) as client:
         assert client.get("/health").status_code == 401
         assert client.get("/health", headers={"Authorization": "Bearer wrong"}).status_code == 401
@@ -244,7 +252,7 @@ def _checkpoint(tmp_path) -> str:
     from radnet.model import save
 
     path = tmp_path / "net.ckpt"
-    save(RadNet(_config().radnet), path)
+    save(_net(), path)
     return str(path)
 
 
