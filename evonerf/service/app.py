@@ -131,8 +131,23 @@ class Service:
                 self.broken[folder.name] = f"{type(error).__name__}: {error}"
 
     def start(self) -> None:
+        self._warm_up()
         self._thread = threading.Thread(target=self._train_forever, name="evonerf-trainer", daemon=True)
         self._thread.start()
+
+    def _warm_up(self) -> None:
+        """Plan once on a made-up heightmap, so the first robot's first plan does not wait for numba's compiler."""
+        from evonerf.planners import RadNetPlanner
+        from radnet.heightmap import HeightmapSpec
+
+        config = configs.from_dict(_root_config(), self.base)
+        spec = HeightmapSpec.from_config(config.heightmap)
+        heightmap = np.zeros(spec.shape, np.float32)
+        c = spec.size_px // 2
+        heightmap[c - 4 : c + 4, c - 4 : c + 4] = 0.08  # a tumbler-sized block
+        planner = RadNetPlanner.from_config(self.net, config)
+        planner.min_confidence = 0.0
+        planner.plan(heightmap, spec)
 
     def stop(self) -> None:
         self._stop.set()
@@ -405,11 +420,10 @@ def create_app(service: Service) -> FastAPI:
     @app.get("/sessions/{session_id}/maps")
     def maps(session: SessionOf, heatmap: bool = False):
         """The latest plan's heightmap (and Rad-Net's heatmap) as an .npz: heightmap, heatmap, plan_id."""
-        with session.lock:
-            plan = session.current_plan(fresh=False)
-            arrays = dict(heightmap=plan.heightmap, plan_id=np.int64(plan.id))
-            if heatmap:
-                arrays["heatmap"] = session.heatmap(plan)
+        plan = session.current_plan(fresh=False)
+        arrays = dict(heightmap=plan.heightmap, plan_id=np.int64(plan.id))
+        if heatmap:
+            arrays["heatmap"] = session.heatmap(plan)
         return Response(npz_bytes(**arrays), media_type="application/octet-stream")
 
     @app.post("/sessions/{session_id}/outcomes")

@@ -271,6 +271,9 @@ class Session:
 
     def current_plan(self, fresh: bool) -> Plan:
         """The latest plan; a new one if `fresh`, or if none is current and the session does not train itself."""
+        plan = self.plan  # read without the lock: a robot polling the plan never waits for a training chunk
+        if plan is not None and not fresh and self.background_training:
+            return plan
         with self.lock:
             self._apply_events()
             current = self.plan is not None and (self.plan.step, self.plan.frames_seen) == (
