@@ -63,6 +63,8 @@ class Plan:
     plan_id: int
     step: int
     frames_seen: int
+    frame_events: list[int]
+    """event numbers (`add_frame`'s return values) of the frames the NeRF had trained on, in its order"""
     grasps: list[PlannedGrasp]
     """grasps at least `planner.min_confidence` confident, best first"""
     best: PlannedGrasp | None
@@ -120,6 +122,7 @@ class RemoteSession:
             data["plan_id"],
             data["step"],
             data["frames_seen"],
+            data["frame_events"],
             [PlannedGrasp.from_json(g) for g in data["grasps"]],
             None if data["best"] is None else PlannedGrasp.from_json(data["best"]),
             data["may_stop"],

@@ -265,6 +265,7 @@ def plan_json(session: Session, plan) -> dict:
         plan_id=plan.id,
         step=plan.step,
         frames_seen=plan.frames_seen,
+        frame_events=session.frames_trained[: plan.frames_seen],
         grasps=[grasp_json(i, g) for i, g in pairs if g.confidence >= session.min_confidence],
         best=grasp_json(*pairs[0]) if pairs else None,
         may_stop=plan.may_stop,

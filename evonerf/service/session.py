@@ -100,6 +100,11 @@ class Plan:
     heatmap: np.ndarray | None = None
     """Rad-Net's location heatmap, computed when first asked for"""
 
+    @classmethod
+    def nothing(cls, step: int, shape: tuple[int, int]) -> Plan:
+        """Plan 0: nothing planned yet (since the session began or since the last outcome)."""
+        return cls(0, step, 0, np.full(shape, np.nan, np.float32), [], [], False, 0.0)
+
 
 class Session:
     """A session, created from a request (`Session.create`) or reopened from its folder (`Session.open`).
@@ -141,6 +146,7 @@ class Session:
         self.planned: dict[str, dict] = {}
         self._plan_heightmaps: dict[str, np.ndarray] = {}
         self.pass_frames = 0  # frames since the last outcome
+        self.frames_trained: list[int] = []  # event numbers of the NeRF's frames, in its order
         self.plan_seconds: deque = deque(maxlen=200)
         self.last_checkpoint = time.monotonic()
         self.checkpointed = (-1, -1)  # (processed, step) of the last checkpoint
@@ -174,6 +180,7 @@ class Session:
             session.processed, held = int(state["processed"]), list(state["held"])
             session.awaiting_detection = bool(state["awaiting_detection"])
             session.plan_counter, session.pass_frames = int(state["plan_counter"]), int(state["pass_frames"])
+            session.frames_trained = list(state["frames_trained"])
             session.checkpointed = (session.processed, session.trainer.step)
         by_seq = {seq: (kind, path) for seq, kind, path in events}
         for seq in held:
@@ -271,9 +278,9 @@ class Session:
 
     def current_plan(self, fresh: bool) -> Plan:
         """The latest plan; a new one if `fresh`, or if none is current and the session does not train itself."""
-        plan = self.plan  # read without the lock: a robot polling the plan never waits for a training chunk
-        if plan is not None and not fresh and self.background_training:
-            return plan
+        if not fresh and self.background_training:  # read without the lock: polling never waits for training
+            plan = self.plan
+            return plan if plan is not None else Plan.nothing(self.trainer.step, self.spec.shape)
         with self.lock:
             self._apply_events()
             current = self.plan is not None and (self.plan.step, self.plan.frames_seen) == (
@@ -306,6 +313,7 @@ class Session:
                     "awaiting_detection": self.awaiting_detection,
                     "plan_counter": self.plan_counter,
                     "pass_frames": self.pass_frames,
+                    "frames_trained": self.frames_trained,
                 }
             )
             self.checkpointed, self.last_checkpoint = mark, time.monotonic()
@@ -357,7 +365,7 @@ class Session:
                 if self.awaiting_detection:
                     self.held.append((seq, image, camera))
                 else:
-                    self.trainer.add_frame(image, camera.T_world_cam, camera.K)
+                    self._train_on(seq, image, camera)
                 self.pass_frames += 1
             else:
                 record = json.loads(path.read_text())
@@ -378,9 +386,13 @@ class Session:
         if not replay and self.awaiting_detection and len(self.held) >= self.config.service.change_frames:
             self._detect_changes()
 
+    def _train_on(self, seq: int, image: np.ndarray, camera: Camera) -> None:
+        self.trainer.add_frame(image, camera.T_world_cam, camera.K)
+        self.frames_trained.append(seq)
+
     def _release_held(self) -> None:
-        for _, image, camera in self.held:
-            self.trainer.add_frame(image, camera.T_world_cam, camera.K)
+        for seq, image, camera in self.held:
+            self._train_on(seq, image, camera)
         self.held, self.awaiting_detection = [], False
 
     def _detect_changes(self) -> None:

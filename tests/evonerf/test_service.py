@@ -100,7 +100,8 @@ def test_a_round_over_http_frames_train_plan_outcome(api):
     trained = client.post(f"/sessions/{sid}/train", json={"steps": 40}, headers=key).json()
     assert trained == {"step": 40, "frames_seen": 4}
     plan = client.get(f"/sessions/{sid}/plan", params={"fresh": True}, headers=key).json()
-    assert plan["step"] == 40 and plan["frames_seen"] == 4 and plan["grasps"]  # min_confidence 0: an untrained net
+    assert plan["step"] == 40 and plan["frame_events"] == [0, 1, 2, 3]
+    assert plan["grasps"]  # planner.min_confidence 0: an untrained net
     grasp = plan["grasps"][0]
     assert np.allclose(np.asarray(grasp["T_world_grasp"])[:3, 3], [grasp["table"][k] for k in "xyz"])
     maps = np.load(io.BytesIO(client.get(f"/sessions/{sid}/maps", headers=key).content))
@@ -185,6 +186,13 @@ def test_bad_requests_get_a_json_error_naming_what_is_wrong(api):
         assert (reply.status_code, reply.json()["field"]) == (status, field), reply.json()
         assert reply.json()["error"]
     assert len(service.sessions) == 1 and service.sessions[sid].status()["frames_received"] == 0
+
+
+def test_the_api_documents_itself(api):
+    client, _ = api
+    paths = client.get("/openapi.json").json()["paths"]
+    assert {"/sessions", "/sessions/{session_id}/frames", "/sessions/{session_id}/plan"} <= set(paths)
+    assert client.get("/docs").status_code == 200
 
 
 def test_sessions_are_isolated(api):
@@ -279,7 +287,7 @@ def test_nothing_acknowledged_is_lost_when_the_service_is_killed_mid_training(tm
         while again.status()["status"]["step"] <= first and time.monotonic() < deadline:
             time.sleep(0.1)
         assert again.status()["status"]["step"] > first  # it trains on
-        assert again.plan(fresh=True).frames_seen == 7
+        assert again.plan(fresh=True).frame_events == list(range(7))
         with pytest.raises(ServiceError) as error:
             again.add_frame(_image(0)[:-1], _pose(0))
         assert error.value.status == 422 and error.value.field == "image"
