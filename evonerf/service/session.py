@@ -44,6 +44,10 @@ log = logging.getLogger(__name__)
 _EVENT = re.compile(r"^(\d{6,})\.(frame\.npz|outcome\.json|reset\.json)$")
 
 
+_CHECKPOINTED = ("processed", "awaiting_detection", "plan_counter", "pass_frames", "frames_trained")
+"""what a checkpoint keeps besides the trainer's state and the held frames' event numbers"""
+
+
 class RequestError(InputError):
     """A request the session refuses, naming the field that is wrong."""
 
@@ -177,10 +181,9 @@ class Session:
         if (folder / "checkpoint.pt").is_file():
             state = torch.load(folder / "checkpoint.pt", map_location=session.config.device, weights_only=True)
             session.trainer.load_state_dict(state["trainer"])
-            session.processed, held = int(state["processed"]), list(state["held"])
-            session.awaiting_detection = bool(state["awaiting_detection"])
-            session.plan_counter, session.pass_frames = int(state["plan_counter"]), int(state["pass_frames"])
-            session.frames_trained = list(state["frames_trained"])
+            held = list(state["held"])
+            for name in _CHECKPOINTED:
+                setattr(session, name, state[name])
             session.checkpointed = (session.processed, session.trainer.step)
         by_seq = {seq: (kind, path) for seq, kind, path in events}
         for seq in held:
@@ -191,6 +194,8 @@ class Session:
         session.frames_received = sum(kind == "frame.npz" for _, kind, _ in events)
         if (folder / "planned.json").is_file():
             session.planned = json.loads((folder / "planned.json").read_text())
+        numbers = [int(grasp_id.split("-")[0][1:]) for grasp_id in session.planned]
+        session.plan_counter = max([session.plan_counter, *numbers])  # plans after the checkpoint keep their ids
         with session.lock:
             session._apply_events(replay=True)
         log.info("session %s reopened: %d frames, step %d", session.id, session.trainer.n_frames, session.trainer.step)
@@ -305,17 +310,9 @@ class Session:
             due = force or time.monotonic() - self.last_checkpoint >= self.config.service.checkpoint_every_s
             if mark == self.checkpointed or not due:
                 return False
-            state = copy.deepcopy(
-                {
-                    "trainer": self.trainer.state_dict(),
-                    "processed": self.processed,
-                    "held": [seq for seq, _, _ in self.held],
-                    "awaiting_detection": self.awaiting_detection,
-                    "plan_counter": self.plan_counter,
-                    "pass_frames": self.pass_frames,
-                    "frames_trained": self.frames_trained,
-                }
-            )
+            state = {name: getattr(self, name) for name in _CHECKPOINTED}
+            state["trainer"], state["held"] = self.trainer.state_dict(), [seq for seq, _, _ in self.held]
+            state = copy.deepcopy(state)
             self.checkpointed, self.last_checkpoint = mark, time.monotonic()
         buffer = io.BytesIO()
         torch.save(state, buffer)  # outside the lock: training goes on while it is written
