@@ -12,6 +12,7 @@ import pytest
 import torch
 import yaml
 from nerf_scenes import render_view, ring_cameras
+from test_declutter import TINY as LOOP_TINY
 
 import configs
 from evonerf.cli import main
@@ -30,17 +31,8 @@ CAMERAS = ring_cameras(8)  # the analytic sphere scene of the NeRF tests: someth
 W, H, K = CAMERAS[0].width, CAMERAS[0].height, CAMERAS[0].K
 TINY = {
     "heightmap": {"size_px": 32, "metres_per_px": 0.018},
-    "radnet": {"location_widths": [2, 4], "rotation_widths": [2, 2, 2, 2]},
-    "nerf": {
-        "grid_resolution": 16,
-        "rays_per_batch": 128,
-        "max_samples_per_batch": 4096,
-        "tv_points": 64,
-        "marching_steps": 128,
-        "grid_warmup_steps": 4,
-        "background": "black",
-        "occupiable": "box",  # as the NeRF tests' SMALL: the tiny ring scene fits worse in the table-top region
-    },
+    "radnet": LOOP_TINY["radnet"],
+    "nerf": dict(LOOP_TINY["nerf"], occupiable="box"),  # as SMALL: the ring scene fits worse in the table-top region
     "planner": {"min_confidence": 0.0},
     "service": {"plan_every_steps": 4, "checkpoint_every_s": 0.2, "max_upload_bytes": 400_000, "change_frames": 2},
 }
