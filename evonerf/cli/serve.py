@@ -23,7 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback; others need a token)")
     parser.add_argument("--port", type=int, default=8000, help="port to bind (default 8000)")
     parser.add_argument(
-        "--state-dir", dest="out", type=Path, required=True, help="folder of the sessions; a restart resumes them"
+        "--state-dir",
+        dest="out",
+        metavar="DIR",
+        type=Path,
+        required=True,
+        help="folder of the sessions; a restart resumes them",
     )
     parser.add_argument("--token", help=f"every request must carry it (default: ${TOKEN_ENV})")
     parser.add_argument("--checkpoint", type=Path, help="Rad-Net checkpoint (default: the one shipped with radnet)")

@@ -105,6 +105,9 @@ class NeRFConfig:
     tv_weight: float = 15.0
     """TV loss scale λ_TV·N (the loss is this / N times the summed differences of optical thickness σ·dt_min, the
     unit of Instant-NGP's density grid; on σ in 1/m the term was ~300× the photometric loss) — 15/N, Evo-NeRF A.3"""
+    tv_start_step: int = 0
+    """TV acts from this step on — 0: Evo-NeRF A.3 names no warm-up; a later start lets the photometric loss
+    place the surfaces before TV smooths the density around them"""
     sparsity_weight: float = 0.0
     """weight of the mean optical thickness σ·δt of each step's ray samples (an L1 density prior) — 0, the papers
     have none; the cpu preset turns it on because without it a thin fog fills free space (measured)"""

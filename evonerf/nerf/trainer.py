@@ -270,7 +270,9 @@ class NeRFTrainer:
         n_rays = origins.shape[0]
         mids = 0.5 * (t_starts + t_ends)
         points = origins.index_select(0, ray_idx) + dirs.index_select(0, ray_idx) * mids[:, None]
-        tv_points = sample_tv_points(self.grid, cfg.tv_points, cfg.tv_min_density, cfg.tv_radius_m, self.generator)
+        tv_points = None
+        if cfg.tv_weight > 0 and self.step >= cfg.tv_start_step:
+            tv_points = sample_tv_points(self.grid, cfg.tv_points, cfg.tv_min_density, cfg.tv_radius_m, self.generator)
         n_tv = 0 if tv_points is None else tv_points.shape[0]
         if n_tv:
             points = torch.cat([points, tv_points])
