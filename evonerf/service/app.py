@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 import configs
 from configs import InputError
+from evonerf.config import Config
 from evonerf.service.session import RequestError, Session, UnknownGrasp, check_rigid, grasp_pose
 
 __all__ = ["Service", "create_app", "SESSION_SECTIONS"]
@@ -140,7 +141,7 @@ class Service:
         from evonerf.planners import RadNetPlanner
         from radnet.heightmap import HeightmapSpec
 
-        config = configs.from_dict(_root_config(), self.base)
+        config = configs.from_dict(Config, self.base)
         spec = HeightmapSpec.from_config(config.heightmap)
         heightmap = np.zeros(spec.shape, np.float32)
         c = spec.size_px // 2
@@ -185,7 +186,10 @@ class Service:
         data = self.base
         if GRIPPERS[body.gripper] is not None:
             data = configs.merge(data, configs.load_preset(GRIPPERS[body.gripper]))
-        data = configs.merge(data, body.overrides)
+        try:
+            resolved = configs.to_dict(configs.from_dict(Config, configs.merge(data, body.overrides)))
+        except InputError as error:
+            raise RequestError("overrides", str(error)) from None
         session_id = secrets.token_hex(6)
         record = dict(
             id=session_id,
@@ -196,12 +200,8 @@ class Service:
             seed=body.seed,
             background_training=body.background_training,
             created=time.time(),
-            config=data,
+            config=resolved,
         )
-        try:
-            record["config"] = configs.to_dict(configs.from_dict(_root_config(), data))
-        except InputError as error:
-            raise RequestError("overrides", str(error)) from None
         session = Session.create(self.state_dir / "sessions" / session_id, record, self.net)
         with self._lock:
             self.sessions[session_id] = session
@@ -211,12 +211,6 @@ class Service:
         with self._lock, session.lock:
             self.sessions.pop(session.id, None)
         shutil.rmtree(session.folder, ignore_errors=True)
-
-
-def _root_config():
-    from evonerf.config import Config
-
-    return Config
 
 
 # -- encoding -------------------------------------------------------------------------------------
