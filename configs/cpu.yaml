@@ -14,12 +14,12 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160�
   rays_per_batch: 1024
   max_samples_per_batch: 32768
   tv_points: 4096
-  tv_weight: 0.0               # TV at 15/N on σ·dt_min fogs some scenes: objects 19.7 and 11.6 cm on seeds 202, 203 against 1.8 and 2.8 without (python -m bench.depth)
+  tv_weight: 0.0               # TV at 15/N on σ·dt_min fogs some scenes: objects 19.7 and 11.6 cm on seeds 202, 203 against 1.8 and 2.8 without; after a 500-step warm-up objects 3.4 cm, table 16.5 cm against 2.3 and 7.0 (python -m bench.depth, seeds 201-205)
   background: learned          # random pushes every ray opaque at once (fog in front of each camera); the sky and far table need a colour
   sparsity_weight: 0.003       # L1 on σ·δt against fog (3-glass scene, true poses: object depth RMSE 0.05 m; 0.09 m at 0.01, 0.27 m at 0.03)
   render_chunk_rays: 4096
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
   n_views: 24
-declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.075 s a step
+declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.053 s a step
   early_stop_every: 8           # a 128² heightmap render + Rad-Net costs several NeRF steps' time on 2 cores: 6 checks a pass

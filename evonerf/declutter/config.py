@@ -55,7 +55,7 @@ class DeclutterConfig:
     nerf_step_s: float = 0.026
     """simulated seconds one NeRF step takes; between frames the NeRF trains frame_interval_s / this steps —
     0.026 s: 1000 steps over the 52-view trajectory, what the robot trains in real time (Evo-NeRF B). The clock
-    stands for a GPU in every preset; a cpu-preset step takes about 0.075 s on 2 cores (`python -m bench.depth`)"""
+    stands for a GPU in every preset; a cpu-preset step takes about 0.053 s on 2 cores (`python -m bench.depth`)"""
     early_stop_confidence: float = 0.7
     """capture stops once Rad-Net's best grasp on the 0.9-transmittance heightmap is at least this confident
     (calibrated: the chance its label holds) — 0.7, chosen on 300 held-out ground-truth scenes
