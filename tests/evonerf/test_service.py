@@ -4,6 +4,8 @@ survives SIGKILL; the simulated robot through `--service local` records what the
 import base64
 import io
 import json
+import subprocess
+import sys
 import time
 import warnings
 
@@ -296,8 +298,11 @@ def test_the_simulated_robot_through_the_service_records_what_the_loop_records(t
     (tmp_path / "layer.yaml").write_text(yaml.safe_dump(configs.merge(TINY, layer)))
     args = ["declutter", "--config", str(tmp_path / "layer.yaml"), "--methods", "evonerf", "--captures", "early"]
     args += ["--scenes", "1", "--checkpoint", _checkpoint(tmp_path), "--no-progress"]
-    assert main(args + ["--out", str(tmp_path / "loop")]) == 0
-    assert main(args + ["--out", str(tmp_path / "served"), "--service", "local"]) == 0
+    for out, extra in (("loop", []), ("served", ["--service", "local"])):  # each a fresh process, as a user runs
+        # them: one inside pytest would take the thread counts earlier tests set, and sum in another order
+        command = [sys.executable, "-m", "evonerf", *args, "--out", str(tmp_path / out), *extra]
+        run = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stderr[-2000:]
     for name in ("grasps.jsonl", "rounds.jsonl"):
         loop, served = ([json.loads(line) for line in (tmp_path / run / name).open()] for run in ("loop", "served"))
         for record in loop + served:
