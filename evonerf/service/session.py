@@ -17,6 +17,7 @@ table frame (z up, origin on the table top at the workspace centre): the frame o
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import io
 import json
@@ -139,6 +140,7 @@ class Session:
         self.min_confidence, radnet.min_confidence = radnet.min_confidence, 0.0  # the plan keeps every grasp
         self.radnet = radnet
         self.lock = threading.RLock()  # the NeRF, the plan and the applied events
+        self._waiting, self._waiting_count = 0, threading.Lock()  # requests waiting for `lock`
         self._write_lock = threading.Lock()  # event numbers and files, in order
         self._queue: deque = deque()  # (seq, kind, path) written, not yet applied
         self.next_seq = 0
@@ -234,7 +236,7 @@ class Session:
     def add_outcome(self, grasp_id: str, success: bool, boxes_world: list | None) -> dict:
         """Apply an executed grasp: reset the boxes the robot names (world frame), or, when it names none, the
         removed object's footprint and the open jaws, then detect what else changed on the next frames."""
-        with self.lock:
+        with self._request_lock():
             if grasp_id not in self.planned:
                 raise UnknownGrasp("grasp_id", f"'{grasp_id}' was never planned in this session (or already reported)")
             grasp = self._grasp_of(self.planned[grasp_id])
@@ -263,7 +265,7 @@ class Session:
 
     def train(self, steps: int) -> int:
         """Take the queued frames, then train `steps` steps now (robots on a simulated clock); returns the step."""
-        with self.lock:
+        with self._request_lock():
             self._apply_events()
             if steps > 0 and self.trainer.n_frames:
                 self.trainer.train(steps)
@@ -273,8 +275,10 @@ class Session:
     def background_step(self) -> bool:
         """One chunk of background training, and a plan refresh when due; False if there was nothing to train."""
         with self.lock:
+            if self._waiting or not self.background_training:  # a request is waiting: it goes first
+                return False
             self._apply_events()
-            if not (self.background_training and self.trainer.n_frames):
+            if not self.trainer.n_frames:
                 return False
             self.trainer.train(self.config.service.train_chunk_steps)
             if self.plan is None or self.trainer.step - self.plan.step >= self.config.service.plan_every_steps:
@@ -286,7 +290,7 @@ class Session:
         if not fresh and self.background_training:  # read without the lock: polling never waits for training
             plan = self.plan
             return plan if plan is not None else Plan.nothing(self.trainer.step, self.spec.shape)
-        with self.lock:
+        with self._request_lock():
             self._apply_events()
             current = self.plan is not None and (self.plan.step, self.plan.frames_seen) == (
                 self.trainer.step,
@@ -340,6 +344,19 @@ class Session:
         )
 
     # -- inside --------------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _request_lock(self):
+        """The session lock for a request. Python's locks are not fair: the background trainer, which takes the
+        lock again the moment it lets it go, skips the session while a request waits for it."""
+        with self._waiting_count:
+            self._waiting += 1
+        try:
+            with self.lock:
+                yield
+        finally:
+            with self._waiting_count:
+                self._waiting -= 1
+
     def _write_event(self, kind: str, record: dict) -> int:
         with self._write_lock:
             seq = self.next_seq
