@@ -9,7 +9,6 @@ served. With the same seed the records equal those of the in-process `evonerf` m
 
 from __future__ import annotations
 
-import logging
 import os
 import socket
 import subprocess
@@ -26,8 +25,6 @@ from datasets.trajectory import intrinsics
 from evonerf.declutter.methods import Method
 
 __all__ = ["ServicePerception", "ServicePlanner", "LocalService", "service_method"]
-
-log = logging.getLogger(__name__)
 
 SERVICE_SECTIONS = ("nerf", "evolve", "heightmap", "predict", "planner", "grasps", "declutter")
 """sections the simulated robot sends as its session's overrides, so the service plans as this run would"""
