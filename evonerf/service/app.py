@@ -103,12 +103,13 @@ class Service:
     Args:
         state_dir: where sessions live (`sessions/<id>/`, see `evonerf.service.session`).
         config: the root config a new session starts from (its preset and options).
-        net: the Rad-Net every session plans with.
+        net: the Rad-Net every session plans with, exported once here for all of them (`RadNet.export`).
         token: when set, every request must carry it (`Authorization: Bearer ...` or `?token=`).
     """
 
     def __init__(self, state_dir: Path, config, net, token: str | None = None) -> None:
-        self.state_dir, self.net, self.token = Path(state_dir), net, token
+        self.state_dir, self.token = Path(state_dir), token
+        self.net = net if net.exported else net.export()
         self.base = configs.to_dict(config)
         self.limits = config.service
         self.sessions: dict[str, Session] = {}
@@ -173,9 +174,14 @@ class Service:
                 self._stop.wait(0.02)
 
     def create_session(self, body: SessionCreate) -> Session:
-        with self._lock:
+        with self._lock:  # the limit holds however many requests make sessions at once
             if len(self.sessions) >= self.limits.max_sessions:
                 raise ApiError(429, "session", f"the service holds its limit of {self.limits.max_sessions} sessions")
+            session = self._new_session(body)
+            self.sessions[session.id] = session
+        return session
+
+    def _new_session(self, body: SessionCreate) -> Session:
         K = np.asarray(body.camera.K, dtype=np.float64)
         if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise RequestError("camera.K", "need a finite 3×3 matrix with positive focal lengths")
@@ -202,10 +208,7 @@ class Service:
             created=time.time(),
             config=resolved,
         )
-        session = Session.create(self.state_dir / "sessions" / session_id, record, self.net)
-        with self._lock:
-            self.sessions[session_id] = session
-        return session
+        return Session.create(self.state_dir / "sessions" / session_id, record, self.net)
 
     def delete_session(self, session: Session) -> None:
         with self._lock, session.lock:
