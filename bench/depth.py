@@ -2,9 +2,10 @@
 
 For each folder (rendered first with `evonerf scene render` when `--seeds` names scenes that are not
 there yet): the median |0.9-transmittance depth error| on object and on table pixels of the held-out
-views, the heightmap's median error over the objects' footprints, and the fit's time. Options after
-`--` go to `evonerf nerf fit` and `evonerf scene render` as they are (`--nerf.tv-weight 0`,
-`--render.spp 64`), so each row of a comparison is one command.
+views, the heightmap's median error over the objects' footprints, the fraction of the bare table
+where it finds a surface (floaters), and the fit's time. Options after `--` go to `evonerf nerf fit`
+and `evonerf scene render` as they are (`--nerf.tv-weight 0`, `--render.spp 64`), so each row of a
+comparison is one command.
 
     .venv/bin/python -m bench.depth --seeds 101 102 103 104 105 --work runs/depth [-- --nerf.steps 1000]
     .venv/bin/python -m bench.depth --captures runs/s3 runs/s4
@@ -23,6 +24,7 @@ FIGURES = (
     "depth_median_error_objects_m",
     "depth_median_error_table_m",
     "heightmap_median_error_footprints_m",
+    "heightmap_floater_fraction",
     "psnr",
     "train_s",
 )
@@ -73,8 +75,9 @@ def main() -> None:
         run = args.work / "fits" / args.tag / folder.name
         _cli(["nerf", "fit", str(folder), "--out", str(run), "--steps", str(args.steps), "--no-progress", *fit_options])
         metrics = json.loads((run / "metrics.json").read_text())
-        rows[str(folder)] = {k: metrics[k] for k in FIGURES}
-    median = {k: statistics.median(r[k] for r in rows.values() if r[k] is not None) for k in FIGURES}
+        rows[str(folder)] = {k: metrics.get(k) for k in FIGURES}
+    known = {k: [r[k] for r in rows.values() if r[k] is not None] for k in FIGURES}
+    median = {k: statistics.median(values) if values else None for k, values in known.items()}
     print(
         json.dumps(
             {"tag": args.tag, "steps": args.steps, "overrides": args.overrides, "median": median, "scenes": rows},

@@ -8,10 +8,12 @@ import trimesh
 from datasets.scene import Scene
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["gt_heightmap", "mesh_heightmap", "footprint_error"]
+__all__ = ["gt_heightmap", "mesh_heightmap", "footprint_error", "floater_fraction"]
 
 FOOTPRINT_M = 0.002
 """a heightmap pixel whose true height exceeds this is on an object's footprint, metres"""
+FLOATER_M = 0.01
+"""a surface found more than this above the bare table is a floater, metres: a grasp net may take it for a glass"""
 
 
 def gt_heightmap(scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> np.ndarray:
@@ -44,3 +46,12 @@ def footprint_error(heightmap: np.ndarray, truth: np.ndarray) -> float | None:
     if not footprint.any():
         return None
     return float(np.median(np.abs(np.nan_to_num(heightmap, nan=0.0) - truth)[footprint]))
+
+
+def floater_fraction(heightmap: np.ndarray, truth: np.ndarray) -> float | None:
+    """Fraction of the bare table's pixels (true height ≤ `FOOTPRINT_M`) where the heightmap finds a surface more than
+    `FLOATER_M` above it: fog a grasp net may pick. None where objects cover every pixel."""
+    table = truth <= FOOTPRINT_M
+    if not table.any():
+        return None
+    return float((np.nan_to_num(heightmap, nan=0.0)[table] > FLOATER_M).mean())

@@ -1,9 +1,14 @@
-"""From a heightmap to world-frame top-down grasps: NaN fill, object mask, NMS, patch angles.
+"""From a heightmap to world-frame top-down grasps: NaN fill, object mask, NMS, patch angles, ranking.
 
 NaN fill rule (`fill_heightmap`): a pixel where nothing was seen (NaN) is taken to be bare table,
 height 0 — a NeRF ray that never reaches transmittance 0.9 has passed through empty space; heights below 0
 become 0 and heights above `max_height_m` (floaters, Evo-NeRF C.1) are clipped to it. Pixels that were NaN
 or lower than `object_min_height_m` are not objects and are never returned as grasps.
+
+Ranking rule (`rank_candidates`): the location net's NMS peaks are ranked by their estimated success at their
+best angle, σ(location logit) · max over bins of σ(rotation logit), not by the location alone: both nets are
+trained with BCE on the label quality, so each output is a success probability, and a peak whose angle is
+unsure gives way to one a little less likely by location whose angle is clear.
 """
 
 from __future__ import annotations
@@ -21,7 +26,15 @@ from radnet.hand import FitConfig, GripperConfig, fit_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 from radnet.model import RadNet
 
-__all__ = ["fill_heightmap", "object_mask", "extract_patches", "nms_peaks", "predict", "predict_maps"]
+__all__ = [
+    "fill_heightmap",
+    "object_mask",
+    "extract_patches",
+    "nms_peaks",
+    "rank_candidates",
+    "predict",
+    "predict_maps",
+]
 
 
 def fill_heightmap(heightmap_m: np.ndarray, max_height_m: float = 0.35) -> np.ndarray:
@@ -72,6 +85,20 @@ def nms_peaks(score: np.ndarray, k: int, radius_px: int) -> list[tuple[int, int]
     return chosen
 
 
+def rank_candidates(location_logits: torch.Tensor, rotation_logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each candidate pixel's score and best rotation bin, (P,) each: σ(location) · max_b σ(rotation_b).
+
+    Uncalibrated on purpose: the confidence is calibrated on the pixels this rule chooses, so the rule must
+    not move with the calibration.
+
+    Args:
+        location_logits: (P,) location logits at the candidate pixels.
+        rotation_logits: (P, bins) rotation logits of their patches.
+    """
+    p_bin, best_bin = torch.sigmoid(rotation_logits).max(dim=1)
+    return torch.sigmoid(location_logits) * p_bin, best_bin
+
+
 @torch.no_grad()
 def predict_maps(net: RadNet, heightmap_m: np.ndarray, config: PredictConfig | None = None) -> np.ndarray:
     """(H, W) float32 success probability of the location net, 0 where there is no object."""
@@ -110,9 +137,9 @@ def predict(
         gripper, fit: the hand and the fitting rule (`grasps.gripper`, `grasps.fit` of the root config).
 
     Returns:
-        `TopDownGrasp`s: world x, y, z and width of the fitted grasp; theta the centre of the best rotation bin;
-        confidence = the location net's calibrated success probability at the pixel, in [0, 1]. Empty if no pixel is an
-        object or the hand fits none of the peaks.
+        `TopDownGrasp`s in the order of `rank_candidates`: world x, y, z and width of the fitted grasp; theta the
+        centre of the best rotation bin; confidence = the location net's calibrated success probability at the
+        pixel, in [0, 1]. Empty if no pixel is an object or the hand fits none of the peaks.
     """
     config = config or PredictConfig()
     if k < 1:
@@ -138,11 +165,13 @@ def predict(
         net.train(was_training)
         return []
     centres = torch.tensor([(0, v, u) for v, u in peaks], dtype=torch.int64, device=x.device)
-    angle_logits = net.rotation(extract_patches(x, centres, net.config.patch_px)).cpu().numpy()
+    angle_logits = net.rotation(extract_patches(x, centres, net.config.patch_px))
     net.train(was_training)
-    angles = groups.bin_angles(net.bins)
+    score, best_bin = rank_candidates(logits[0, 0, centres[:, 1], centres[:, 2]], angle_logits)
+    order = torch.argsort(score.cpu(), descending=True, stable=True).numpy()
+    peaks = [peaks[i] for i in order]
     vs, us = np.array(peaks, dtype=np.float64).T
-    theta = angles[np.argmax(angle_logits, axis=1)] % math.pi
+    theta = groups.bin_angles(net.bins)[best_bin.cpu().numpy()[order]] % math.pi
     fitted = fit_top_down(h, spec, us, vs, theta, gripper or GripperConfig(), fit)
     grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]

@@ -96,7 +96,7 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     tc = config.train
-    module = RadNetModule(config.radnet, tc, seed=config.seed)
+    module = RadNetModule(config.radnet, tc, seed=config.seed, predict_config=config.predict)
     datamodule = RadNetDataModule(data, tc, module.net.bins, module.net.multiple_px, seed=config.seed)
     checkpoints = ModelCheckpoint(dirpath=out / "checkpoints", filename="best", monitor="val/top1_quality", mode="max")
     # Lightning's save_last writes only when `best` does; this one overwrites last.ckpt every epoch.
@@ -120,11 +120,9 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     start = time.perf_counter()
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
     wall_s = time.perf_counter() - start
-    best = (
-        Path(checkpoints.best_model_path).resolve()
-        if checkpoints.best_model_path
-        else out / "checkpoints" / "last.ckpt"
-    )
+    best = out / "checkpoints" / "best.ckpt"  # by name, not `best_model_path`: a moved run folder keeps the old path
+    if not best.is_file():
+        best = out / "checkpoints" / "last.ckpt"
     validated = _validator(config).validate(module, datamodule=datamodule, ckpt_path=str(best), verbose=False)
     val = {k.removeprefix("val/"): v for k, v in _plain(validated[0]).items()}
     result = {
@@ -202,7 +200,7 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
     out.mkdir(parents=True, exist_ok=True)
     tc = config.train
     net = radnet.load(checkpoint)
-    module = RadNetModule(net.config, tc, seed=config.seed)
+    module = RadNetModule(net.config, tc, seed=config.seed, predict_config=config.predict)
     module.net = net
     val_set = SceneSamples(
         Path(data),

@@ -8,7 +8,8 @@ the step's heightmaps, their patch centres shifted by up to `rotation_shift_px` 
 bins that have a label. Optimiser: Adam with weight decay, learning rate × `lr_decay` after every epoch
 (Evo-NeRF C.3). Validation: `val/loss`, the metrics of `train.metrics`, the expected calibration error of
 the (calibrated) confidence and how many rotation bins the top-1 grasps use, under `val/`; checkpoints are
-chosen by `val/top1_quality`.
+chosen by `val/top1_quality`. A scene's top-1 grasp is the one inference would return first: of the location
+net's `predict.peaks_per_grasp` NMS peaks, the best by `radnet.inference.rank_candidates`.
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import torch
 import torch.nn.functional as F
 
 import configs
-from radnet.config import RadNetConfig
-from radnet.inference import extract_patches
+from radnet.config import PredictConfig, RadNetConfig
+from radnet.inference import extract_patches, nms_peaks, rank_candidates
 from radnet.model import RadNet, checkpoint_payload, weights_state
 from train import metrics
 from train.calibration import expected_calibration_error
@@ -42,8 +43,15 @@ class RadNetModule(L.LightningModule):
         seed: seeds the weight initialisation and the patch sampling (the global RNG is left as it was).
     """
 
-    def __init__(self, net_config: RadNetConfig, train_config: TrainConfig, seed: int = 0):
+    def __init__(
+        self,
+        net_config: RadNetConfig,
+        train_config: TrainConfig,
+        seed: int = 0,
+        predict_config: PredictConfig | None = None,
+    ):
         super().__init__()
+        self.predict_config = predict_config or PredictConfig()
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.net = RadNet(net_config)
@@ -103,9 +111,7 @@ class RadNetModule(L.LightningModule):
         loss_rot = self._rotation_loss(batch, 0, 0)
         B = len(batch["heightmap"])
         self.log("val/loss", loss_loc + self.train_config.rotation_loss_weight * loss_rot, batch_size=B)
-        centres, _, has_object = metrics.top1_pixels(logits, batch["mask"])
-        rot = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
-        best_bin = rot.argmax(dim=1)
+        centres, best_bin, has_object = self._top1(batch["heightmap"], logits, batch["mask"])
         b, v, u = centres.unbind(1)
         match = batch["match"]
         quality = match[b, v, u, best_bin] * has_object
@@ -121,6 +127,28 @@ class RadNetModule(L.LightningModule):
                 "ceiling": match.flatten(1).amax(dim=1).float().cpu().numpy(),
             }
         )
+
+    def _top1(self, heightmaps: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor):
+        """Each scene's top-1 grasp as inference chooses it: centres (B, 3) rows (b, v, u), best bin (B,),
+        has_object (B,) bool (a scene without object pixels gets pixel (0, 0), quality 0)."""
+        pc = self.predict_config
+        score = torch.where(mask, logits, float("-inf")).float().cpu().numpy()
+        candidates = [
+            (b, v, u) for b in range(len(score)) for v, u in nms_peaks(score[b], pc.peaks_per_grasp, pc.nms_radius_px)
+        ]
+        B = len(score)
+        centres = torch.zeros(B, 3, dtype=torch.int64, device=logits.device)
+        centres[:, 0] = torch.arange(B)
+        best_bin = torch.zeros(B, dtype=torch.int64, device=logits.device)
+        has_object = mask.flatten(1).any(dim=1)
+        if candidates:
+            cand = torch.tensor(candidates, dtype=torch.int64, device=logits.device)
+            rotation = self.net.rotation(extract_patches(heightmaps, cand, self.net.config.patch_px))
+            rank, bins = rank_candidates(logits[cand[:, 0], cand[:, 1], cand[:, 2]].float(), rotation.float())
+            for i in torch.argsort(rank, stable=True).tolist():  # ascending: each scene's best is written last
+                centres[cand[i, 0]] = cand[i]
+                best_bin[cand[i, 0]] = bins[i]
+        return centres, best_bin, has_object
 
     def on_validation_epoch_end(self) -> None:
         if not self._val:

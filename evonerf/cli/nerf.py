@@ -149,13 +149,14 @@ def run(args: argparse.Namespace, config: Config) -> None:
     heightmap = trainer.render_heightmap(spec.pixel_centres_world())
     np.save(args.out / "heightmap.npy", heightmap)
     panels = [("heightmap (m above table)", heightmap)]
-    heightmap_err = None
+    heightmap_err = floaters = None
     if (args.scene_dir / "scene.json").is_file():  # a simulated capture: its meshes give the true heights
-        from datasets.heightmap import footprint_error, gt_heightmap
+        from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap
         from datasets.scene import Scene
 
         truth = gt_heightmap(Scene.load(args.scene_dir), spec, config.nerf.depth_max_height_m)
         heightmap_err = footprint_error(heightmap, truth)
+        floaters = floater_fraction(heightmap, truth)
         panels += [("true heights (m)", truth), ("|error| (m)", np.abs(np.nan_to_num(heightmap, nan=0.0) - truth))]
     _picture(args.out / "heightmap.png", panels)
 
@@ -165,6 +166,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
         "depth_median_error_objects_m": median_error(np.concatenate(object_err)) if object_err else None,
         "depth_median_error_table_m": median_error(np.concatenate(table_err)) if table_err else None,
         "heightmap_median_error_footprints_m": heightmap_err,
+        "heightmap_floater_fraction": floaters,
         "depth_transmittance": config.nerf.depth_transmittance,
         "train_s": train_s,
         "steps": steps,
@@ -184,6 +186,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
         f"median |depth error| objects {metres(metrics['depth_median_error_objects_m'])}, "
         f"table {metres(metrics['depth_median_error_table_m'])}; "
         f"heightmap over footprints {metres(heightmap_err)}"
+        + (f", floaters over {100 * floaters:.0f} % of the table" if floaters is not None else "")
     )
     print(f"pictures: {args.out / 'heightmap.png'}, {args.out}/view_*.png; numbers: {args.out / 'metrics.json'}")
     print(f"field: {args.out / 'field.pt'} (evonerf nerf render {args.out} --cameras DIR --out OUT)")

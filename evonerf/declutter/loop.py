@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from configs import InputError
-from datasets.heightmap import footprint_error, gt_heightmap
+from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap
 from datasets.library import TopDownLabels
 from datasets.scene import resting_side
 from datasets.trajectory import capture_poses, intrinsics, view_poses
@@ -190,9 +190,11 @@ def run_round(
             heightmap = perception.heightmap(table)
             grasps, _ = method.planner.plan(heightmap, spec)
             compute_s += time.perf_counter() - start
-            heightmap_error = footprint_error(heightmap, gt_heightmap(table.scene(), spec))
+            truth = gt_heightmap(table.scene(), spec)
+            heightmap_error, floaters = footprint_error(heightmap, truth), floater_fraction(heightmap, truth)
             record.update(
                 heightmap_error_m=None if heightmap_error is None else round(heightmap_error, 6),
+                heightmap_floaters=None if floaters is None else round(floaters, 4),
                 frames_captured=frames,
                 early_stopped=frames < len(clean_poses),
                 nerf_steps=perception.steps - steps_before,

@@ -38,13 +38,15 @@ def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
         ),
         "mean_capture_seconds_per_grasp": float(np.mean([g["capture_s"] for g in grasps])) if attempts else None,
         "mean_compute_seconds_per_grasp": float(np.mean([g["compute_s"] for g in grasps])) if attempts else None,
-        "median_heightmap_error_m": float(np.median(errors)) if (errors := _heightmap_errors(grasps)) else None,
+        "median_heightmap_error_m": _median_recorded(grasps, "heightmap_error_m"),
+        "median_heightmap_floaters": _median_recorded(grasps, "heightmap_floaters"),
     }
 
 
-def _heightmap_errors(grasps: list[dict]) -> list[float]:
-    """Each attempt's median |heightmap error| over the footprints of the objects on the table (old records lack it)."""
-    return [g["heightmap_error_m"] for g in grasps if g.get("heightmap_error_m") is not None]
+def _median_recorded(grasps: list[dict], key: str) -> float | None:
+    """Median of a figure the attempts recorded (older records may lack it); None where none did."""
+    values = [g[key] for g in grasps if g.get(key) is not None]
+    return float(np.median(values)) if values else None
 
 
 def metrics(grasps: list[dict], rounds: list[dict]) -> dict:

@@ -111,6 +111,11 @@ class NeRFConfig:
     sparsity_weight: float = 0.0
     """weight of the mean optical thickness σ·δt of each step's ray samples (an L1 density prior) — 0, the papers
     have none; the cpu preset turns it on because without it a thin fog fills free space (measured)"""
+    near_gradient_m: float = 0.5
+    """a sample closer than this to its camera gets its gradient scaled by (distance / this)², metres — 0.5 m, our
+    choice after "Floaters No More" (Philip & Deschaintre, 2023): the fog a capture leaves stands 15-45 cm from the
+    nearest camera, the objects about 55 cm (python -m bench.depth, seeds 201-205: heightmap 2.7 → 1.9 cm, table
+    7.0 → 3.8 cm, floaters over 26 → 14 % of the table; 0 turns it off, as in the papers)"""
     distortion_weight: float = 0.0
     """weight of mip-NeRF 360's distortion loss (per-ray weight spread, metres) — 0, the papers have none"""
     depth_transmittance: float = 0.9

@@ -279,6 +279,10 @@ class NeRFTrainer:
         sh = spherical_harmonics(dirs, cfg.sh_degree).index_select(0, ray_idx)
         sigmas, rgbs = self.field(points, sh, n_density_only=n_tv)
         ray_sigmas = sigmas[: sigmas.shape[0] - n_tv]
+        if cfg.near_gradient_m > 0:  # a sample near its camera learns slower: fog there explains one view only
+            scale = (mids / cfg.near_gradient_m).square().clamp(max=1.0)
+            ray_sigmas = _scaled_gradient(ray_sigmas, scale)
+            rgbs = _scaled_gradient(rgbs, scale[:, None])
         trans, alpha = transmittance_and_alpha(t_starts, t_ends, ray_sigmas, ray_idx, n_rays)
         weights = trans * alpha
         rgb = accumulate_along_rays(weights, ray_idx, n_rays, rgbs)
@@ -656,3 +660,8 @@ class NeRFTrainer:
         )
         height = top - out["distance"].cpu().numpy() - table_z_m
         return height.reshape(x.shape).astype(np.float32)
+
+
+def _scaled_gradient(x: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """x itself, whose gradient is multiplied by `scale` on the way back."""
+    return x * scale + (x * (1.0 - scale)).detach()

@@ -11,7 +11,7 @@ import torch
 import radnet
 from configs import InputError
 from radnet import PredictConfig, RadNet, RadNetConfig
-from radnet.inference import extract_patches, fill_heightmap, nms_peaks
+from radnet.inference import extract_patches, fill_heightmap, nms_peaks, rank_candidates
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,33 @@ def test_predict_returns_world_grasps_on_objects_only(net):
         # fitted by radnet.hand: the palm (40 mm fingers, 3 mm clearance) just clears the 8 cm block, pads 10 mm up
         assert g.z == pytest.approx(0.044 + 0.01)
         assert 0.015 <= g.width <= 0.03  # across the 2 cm block, a pixel either way
-    assert [g.confidence for g in grasps] == sorted((g.confidence for g in grasps), reverse=True)
+
+
+def test_a_clear_angle_outranks_a_slightly_likelier_location():
+    location, rotation = torch.tensor([2.0, 1.5]), torch.zeros(2, 8)
+    rotation[1, 3] = 4.0  # the second peak's angle is clear, the first's is a coin toss
+    score, best_bin = rank_candidates(location, rotation)
+    assert score.argmax() == 1 and best_bin[1] == 3
+    np.testing.assert_allclose(score, [torch.sigmoid(torch.tensor(2.0)) * 0.5, 0.8176 * 0.9820], rtol=1e-3)
+
+
+def test_predict_returns_its_grasps_in_rank_order_with_the_location_confidence(net, monkeypatch):
+    h = np.zeros((32, 32), dtype=np.float32)
+    h[8:10, 20:22] = 0.08  # block A: the likelier location, no clear angle
+    h[20:22, 8:10] = 0.06  # block B: a little less likely, one clear angle
+    monkeypatch.setattr(net, "location", lambda x: torch.where(x > 0.07, 2.0, torch.where(x > 0.05, 1.5, -5.0)))
+    centre = net.config.patch_px // 2
+
+    def rotation(patches):
+        logits = torch.zeros(len(patches), net.bins)
+        logits[:, 3] = torch.where((patches[:, 0, centre, centre] - 0.06).abs() < 1e-3, 4.0, 0.0)
+        return logits
+
+    monkeypatch.setattr(net, "rotation", rotation)
+    first, second = radnet.predict(net, h, 0.01, k=2)
+    assert first.y < second.y  # B (rows 20-21 lie further towards -y) first
+    assert first.theta == pytest.approx(3 * math.pi / net.bins)
+    assert first.confidence < second.confidence  # each keeps its location's calibrated probability
 
 
 def test_predict_grasps_only_inside_the_workspace(net):
