@@ -30,7 +30,16 @@ from datasets.scene import Scene
 from datasets.textures import scratch_roughness, voronoi_background
 from evonerf.camera import Camera
 
-__all__ = ["RenderConfig", "Look", "View", "SceneRenderer", "sample_look", "render_views", "mitsuba_variant"]
+__all__ = [
+    "RenderConfig",
+    "Look",
+    "View",
+    "SceneRenderer",
+    "sample_look",
+    "render_views",
+    "mitsuba_variant",
+    "finite_pixels",
+]
 
 log = logging.getLogger(__name__)
 
@@ -317,6 +326,27 @@ def _sensor(camera: Camera, spp: int, centre_samples: bool, sampler: str = "inde
     }
 
 
+def finite_pixels(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) colours with every non-finite pixel replaced by the mean of its finite neighbours (8-connected,
+    repeated until none is left; 0 where the whole image is non-finite): Mitsuba's path tracer now and then leaves
+    a pixel NaN ("Invalid sample value"), and one NaN pixel among a capture's frames turns every NeRF weight NaN."""
+    from scipy import ndimage
+
+    bad = ~np.isfinite(rgb).all(axis=-1)
+    if not bad.any():
+        return rgb
+    log.warning("%d non-finite pixel(s) in a render: filled from their neighbours", int(bad.sum()))
+    rgb = np.where(bad[..., None], 0.0, rgb)
+    while bad.any() and not bad.all():
+        known = (~bad).astype(np.float64)
+        sums = np.stack([ndimage.convolve(rgb[..., c] * known, np.ones((3, 3)), mode="constant") for c in range(3)], -1)
+        counts = ndimage.convolve(known, np.ones((3, 3)), mode="constant")
+        reached = bad & (counts > 0)
+        rgb[reached] = sums[reached] / counts[reached][:, None]
+        bad = bad & ~reached
+    return rgb
+
+
 def _linear_to_srgb(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055).astype(np.float32)
@@ -374,7 +404,7 @@ class SceneRenderer:
         T_cam_world = np.linalg.inv(camera.T_world_cam)
         z = gt[..., :3] @ T_cam_world[2, :3] + T_cam_world[2, 3]
         depth = np.where(shape_index > 0, z, np.nan).astype(np.float32)
-        return View(_linear_to_srgb(linear[..., :3]), depth, self._shape_to_object[shape_index], camera)
+        return View(_linear_to_srgb(finite_pixels(linear[..., :3])), depth, self._shape_to_object[shape_index], camera)
 
 
 def render_views(scene: Scene, look: Look, cameras: list[Camera], config: RenderConfig, seed: int = 0) -> list[View]:

@@ -98,7 +98,13 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     tc = config.train
     module = RadNetModule(config.radnet, tc, seed=config.seed, predict_config=config.predict)
     datamodule = RadNetDataModule(data, tc, module.net.bins, module.net.multiple_px, seed=config.seed)
-    checkpoints = ModelCheckpoint(dirpath=out / "checkpoints", filename="best", monitor="val/top1_quality", mode="max")
+    checkpoints = ModelCheckpoint(  # always best.ckpt, found by name: a moved run folder keeps the old path
+        dirpath=out / "checkpoints",
+        filename="best",
+        monitor="val/top1_quality",
+        mode="max",
+        enable_version_counter=False,
+    )
     # Lightning's save_last writes only when `best` does; this one overwrites last.ckpt every epoch.
     last = ModelCheckpoint(dirpath=out / "checkpoints", filename="last", save_top_k=1, enable_version_counter=False)
     throughput = Throughput()
@@ -120,7 +126,7 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     start = time.perf_counter()
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
     wall_s = time.perf_counter() - start
-    best = out / "checkpoints" / "best.ckpt"  # by name, not `best_model_path`: a moved run folder keeps the old path
+    best = out / "checkpoints" / "best.ckpt"
     if not best.is_file():
         best = out / "checkpoints" / "last.ckpt"
     validated = _validator(config).validate(module, datamodule=datamodule, ckpt_path=str(best), verbose=False)

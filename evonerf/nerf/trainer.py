@@ -140,6 +140,8 @@ class NeRFTrainer:
         if image.dtype == np.uint8:
             image = image.astype(np.float32) / 255.0
         image = image[..., :3].astype(np.float32)
+        if not np.isfinite(image).all():  # one NaN pixel, once drawn, turns every weight NaN
+            raise InputError(f"frame image has {int((~np.isfinite(image)).any(-1).sum())} non-finite pixel(s)")
         if self.images and image.shape != tuple(self.images[0].shape):
             raise InputError(f"frame image has shape {image.shape}, the first frame had {tuple(self.images[0].shape)}")
         camera = Camera(K, T_world_cam, image.shape[1], image.shape[0])  # validates K and the pose

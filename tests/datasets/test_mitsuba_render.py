@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from datasets.capture import capture_scene
-from datasets.render import RenderConfig, SceneRenderer, sample_look
+from datasets.render import RenderConfig, SceneRenderer, finite_pixels, sample_look
 from datasets.scene import SceneConfig, compose_scene
 from datasets.trajectory import TrajectoryConfig, capture_poses, intrinsics
 from evonerf.camera import Camera, read_capture
@@ -111,3 +111,15 @@ def test_llvm_variant_agrees_with_scalar(rendered):
     SceneRenderer(scene, look, TINY_RENDER)  # back to the scalar variant for the other tests
     assert np.array_equal(scalar.mask, llvm.mask)
     assert np.nanmax(np.abs(scalar.depth - llvm.depth)) < 1e-4
+
+
+def test_a_render_never_hands_on_a_nan_pixel():
+    rgb = np.tile(np.linspace(0.0, 1.0, 6, dtype=np.float32)[None, :, None], (5, 1, 3))  # a ramp along u
+    broken = rgb.copy()
+    broken[2, 2] = np.nan  # a lone NaN: the mean of its 8 neighbours, the ramp's value there
+    broken[0:2, 4:6] = [np.inf, np.nan, 0.0]  # a 2×2 corner cluster: filled from the outside in
+    fixed = finite_pixels(broken)
+    assert np.isfinite(fixed).all()
+    np.testing.assert_allclose(fixed[2, 2], rgb[2, 2], atol=1e-6)
+    assert np.array_equal(fixed[3:], rgb[3:]) and 0.4 < fixed[0, 5, 0] < 1.0
+    assert finite_pixels(rgb) is rgb  # a clean image passes untouched

@@ -71,6 +71,11 @@ def test_add_frame_rejects_a_wrong_image():
 
     with pytest.raises(InputError, match="shape"):
         trainer.add_frame(np.zeros((10, 48, 3), np.float32), camera.T_world_cam, camera.K)
+    speck = np.zeros((36, 48, 3), np.float32)
+    speck[5, 7, 1] = np.nan
+    with pytest.raises(InputError, match="1 non-finite pixel"):
+        trainer.add_frame(speck, camera.T_world_cam, camera.K)
+    assert trainer.n_frames == 1
 
 
 def test_extrinsic_refinement_starts_at_the_given_pose():
@@ -94,8 +99,8 @@ def test_trainer_runs_on_cuda():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 17: 2.25 cm at seed 0 (2.04–2.57 cm at seeds 2, 3; 18 cm at seed 1, fog): the 1.96 cm that passed "
-    "before was one random stream's luck (the stream moved when TV points stopped being drawn with TV off)",
+    reason="issue 17: 16.7 cm at seed 0 (14.5 / 2.45 / 1.95 cm at seeds 1-3; without the near-camera gradient "
+    "scaling 2.25 / 18.1 / 2.04 / 2.57 cm): this 0.45 m ring scene is either fogged or within ~2 cm, by seed",
 )
 def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
     """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface."""
