@@ -5,10 +5,8 @@ M = s · [[1, tan a], [0, 1]] (scale s, shear a along u). Grasp centres move wit
 applied to the closing direction in pixel axes (u, v) = (cos θ, −sin θ), widths with its stretch.
 
 `nerf_artifacts` makes a ground-truth heightmap look like one rendered from a NeRF at transmittance 0.9:
-haze a few centimetres above the table, floaters (blocks of fog up to the top of the heightmap, where the
-NeRF's occupancy cells kept density no camera could refute), holes where glass was not seen, and thin rims
-lost. Labels stay: the object is still where it was; what it adds on the bare table is where a grasp closes
-on nothing (`train.data` gives those pixels location target 0).
+haze a few centimetres above the table, holes where glass was not seen, and thin rims lost. Labels stay:
+the object is still where it was.
 """
 
 from __future__ import annotations
@@ -67,14 +65,7 @@ def _blobs(rng: np.random.Generator, shape: tuple[int, int], sigma_px: float, fr
 
 
 def nerf_artifacts(
-    heightmap_m: np.ndarray,
-    rng: np.random.Generator,
-    fog_max_m: float,
-    hole_fraction: float,
-    rim_loss_prob: float,
-    floaters_max: int = 0,
-    floater_side_px: tuple[int, int] = (2, 12),
-    floater_top_m: float = 0.35,
+    heightmap_m: np.ndarray, rng: np.random.Generator, fog_max_m: float, hole_fraction: float, rim_loss_prob: float
 ) -> np.ndarray:
     """A copy of an (H, W) heightmap (NaN = no surface) with NeRF-like artifacts drawn from `rng`.
 
@@ -82,8 +73,6 @@ def nerf_artifacts(
         fog_max_m: haze blobs (up to a tenth of the image) rise at most this far above the table.
         hole_fraction: at most this share of object pixels loses its surface (NaN), in blobs.
         rim_loss_prob: chance that structures thinner than 2 px (glass rims) sink to what is around them.
-        floaters_max: up to this many square floaters stand on the bare table, each of a side drawn from
-            `floater_side_px` (inclusive) and a height uniform in [1 cm, `floater_top_m`].
     """
     h = np.array(heightmap_m, dtype=np.float32)
     shape = h.shape
@@ -91,12 +80,6 @@ def nerf_artifacts(
     fog = _blobs(rng, shape, rng.uniform(2.0, 6.0), rng.uniform(0.0, 0.1))
     haze = ndimage.gaussian_filter(fog.astype(np.float32), 2.0) * rng.uniform(0.0, fog_max_m)
     h = np.fmax(h, np.where(haze > 0.002, haze, np.nan)).astype(np.float32)
-    for _ in range(rng.integers(0, floaters_max + 1)):
-        side = int(rng.integers(floater_side_px[0], floater_side_px[1] + 1))
-        v, u = (int(rng.integers(0, n - side + 1)) for n in shape)
-        block = np.zeros(shape, dtype=bool)
-        block[v : v + side, u : u + side] = True
-        h[block & ~objects] = rng.uniform(0.01, floater_top_m)
     if rng.random() < rim_loss_prob:
         filled = np.nan_to_num(h, nan=0.0)
         opened = ndimage.grey_opening(filled, size=(3, 3))

@@ -46,11 +46,6 @@ class TrainConfig:
     """at most this share of object pixels loses its surface in an artifact-augmented heightmap — our choice"""
     rim_loss_prob: float = 0.5
     """chance that an artifact-augmented heightmap loses its thin glass rims — our choice"""
-    floaters_max: int = 8
-    """at most this many floaters — squares 1-5 cm wide (2-12 px), 1-35 cm high — stand on the bare table of an
-    artifact-augmented heightmap, with location target 0 — our choice, what NeRF heightmaps of glass show
-    (python -m bench.depth, seeds 201-205: surfaces 1.6-30 cm high over 5-31 % of the bare table, in the
-    occupancy grid's 3 cm cells) and what Rad-Net grasped when nothing taught it otherwise (issue 17)"""
     rotation_loss_weight: float = 1.0
     """weight of the rotation loss against the location loss — our choice"""
     heightmap_key: str = "heightmap_nerf"

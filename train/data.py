@@ -1,7 +1,6 @@
 """Scenes as training samples: NaN fill, Evo-NeRF C.3 augmentation with labels, targets, batching.
 
-Augmentation: NeRF-like artifacts on a share of the heightmaps (`augment.nerf_artifacts`), then the C.3 warp;
-a surface the artifacts put over the bare table gets location target 0 (no grasp holds there).
+Augmentation: NeRF-like artifacts on a share of the heightmaps (`augment.nerf_artifacts`), then the C.3 warp.
 A sample is a dict: `heightmap` (1, H, W) float32 metres (NaN filled by `radnet.fill_heightmap`), `mask`
 (H, W) bool object pixels, `loc_target` (H, W), `rot_pixels` (M, 2) and `rot_targets` (M, bins) (see
 `train.targets`), and for validation `match` (H, W, bins). Augmentation draws from a generator seeded by
@@ -87,27 +86,16 @@ class SceneSamples(Dataset):
         grasps, quality = scene.grasps, scene.quality
         rng = np.random.default_rng([self.seed, self.epoch, index])
         c = self.config
-        truth = raw
         if self.augment and rng.random() < c.nerf_artifact_prob:
-            raw = augment.nerf_artifacts(
-                raw,
-                rng,
-                c.fog_max_m,
-                c.hole_fraction,
-                c.rim_loss_prob,
-                c.floaters_max,
-                floater_top_m=self.predict.max_height_m,
-            )
+            raw = augment.nerf_artifacts(raw, rng, c.fog_max_m, c.hole_fraction, c.rim_loss_prob)
         heightmap = fill_heightmap(raw, self.predict.max_height_m)
         mask = object_mask(raw, self.predict.object_min_height_m)
-        nothing = mask & ~object_mask(truth, self.predict.object_min_height_m)  # a surface over the bare table
         if self.augment:
             M, t = augment.random_affine(
                 rng, shape[0], c.location_shift_frac, c.location_shear_deg, c.location_scale_min, c.location_scale_max
             )
             heightmap = augment.warp_heightmap(heightmap, M, t, order=1)
             mask = augment.warp_heightmap(mask.astype(np.float32), M, t, order=0) > 0.5
-            nothing = augment.warp_heightmap(nothing.astype(np.float32), M, t, order=0) > 0.5
             grasps, inside = augment.warp_grasps(grasps, M, t, shape)
             grasps, quality = grasps[inside], quality[inside]
         rot_pixels, rot_targets = targets.rotation_targets(grasps, quality, shape, self.bins)
@@ -115,7 +103,7 @@ class SceneSamples(Dataset):
             "index": index,
             "heightmap": torch.from_numpy(np.ascontiguousarray(heightmap, dtype=np.float32))[None],
             "mask": torch.from_numpy(mask),
-            "loc_target": torch.from_numpy(targets.location_target(grasps, quality, shape, nothing)),
+            "loc_target": torch.from_numpy(targets.location_target(grasps, quality, shape)),
             "rot_pixels": torch.from_numpy(rot_pixels),
             "rot_targets": torch.from_numpy(rot_targets),
         }

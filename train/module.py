@@ -2,15 +2,14 @@
 
 Loss = location BCE + `rotation_loss_weight` × rotation BCE, both with the ground-truth quality in [0, 1]
 as a soft target. Location BCE: over labelled pixels only (`train.targets.location_target` ≥ 0), the
-per-pixel target being the best quality among labels there, or 0 on a surface the NeRF-like artifacts put
-over the bare table; other pixels carry no loss (pixels with no object are masked at inference).
-Rotation BCE: `rotation_batch_size` labelled pixels drawn from the step's heightmaps, their patch centres
-shifted by up to `rotation_shift_px` (Evo-NeRF C.3), over the bins that have a label. Optimiser: Adam
-with weight decay, learning rate × `lr_decay` after every epoch (Evo-NeRF C.3). Validation: `val/loss`,
-the metrics of `train.metrics`, the expected calibration error of the (calibrated) confidence and how
-many rotation bins the top-1 grasps use, under `val/`; checkpoints are chosen by `val/top1_quality`. A
-scene's top-1 grasp is the one inference would return first: of the location net's
-`predict.peaks_per_grasp` NMS peaks, the best by `radnet.inference.rank_candidates`.
+per-pixel target being the best quality among labels there; pixels with no label carry no loss (pixels
+with no object are masked at inference). Rotation BCE: `rotation_batch_size` labelled pixels drawn from
+the step's heightmaps, their patch centres shifted by up to `rotation_shift_px` (Evo-NeRF C.3), over the
+bins that have a label. Optimiser: Adam with weight decay, learning rate × `lr_decay` after every epoch
+(Evo-NeRF C.3). Validation: `val/loss`, the metrics of `train.metrics`, the expected calibration error of
+the (calibrated) confidence and how many rotation bins the top-1 grasps use, under `val/`; checkpoints are
+chosen by `val/top1_quality`. A scene's top-1 grasp is the one inference would return first: of the
+location net's `predict.peaks_per_grasp` NMS peaks, the best by `radnet.inference.rank_candidates`.
 """
 
 from __future__ import annotations

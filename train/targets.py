@@ -22,14 +22,9 @@ def _pixels(grasps: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.
     return u, v, ok
 
 
-def location_target(
-    grasps: np.ndarray, quality: np.ndarray, shape: tuple[int, int], nothing: np.ndarray | None = None
-) -> np.ndarray:
-    """(H, W) float32: best label quality at each pixel, 0 where `nothing` (H, W) bool marks a surface over the
-    bare table (an artifact: a grasp there closes on nothing), −1 (no loss) where neither."""
+def location_target(grasps: np.ndarray, quality: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) float32: best label quality at each pixel, −1 where no label falls."""
     target = np.full(shape, -1.0, dtype=np.float32)
-    if nothing is not None:
-        target[nothing] = 0.0
     u, v, ok = _pixels(grasps, shape)
     np.maximum.at(target, (v[ok], u[ok]), quality[ok].astype(np.float32))
     return target

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -16,7 +15,6 @@ from configs import InputError
 from evonerf.cli import main
 from evonerf.config import Config
 from train import augment, targets
-from train.data import SceneSamples
 from train.dataset import read_index
 
 TINY = {
@@ -171,10 +169,6 @@ def test_targets_take_the_best_label():
     quality = np.array([0.2, 0.9, 0.6], dtype=np.float32)
     loc = targets.location_target(grasps, quality, (8, 8))
     assert loc[4, 3] == pytest.approx(0.9) and (loc < 0).sum() == 63
-    nothing = np.zeros((8, 8), dtype=bool)
-    nothing[0, :2] = nothing[4, 3] = True  # fog over the table; a label's pixel keeps its label
-    loc = targets.location_target(grasps, quality, (8, 8), nothing)
-    assert loc[0, :2].tolist() == [0.0, 0.0] and loc[4, 3] == pytest.approx(0.9) and (loc < 0).sum() == 61
     pixels, rot = targets.rotation_targets(grasps, quality, (8, 8), 8)
     assert pixels.tolist() == [[4, 3]]
     assert rot[0].tolist() == pytest.approx([0.6, -1, -1, -1, 0.9, -1, -1, -1])
@@ -232,29 +226,3 @@ def test_nerf_artifacts_haze_the_table_hole_objects_and_lose_thin_rims():
     assert holes.any() and not holes[h == 0].any()  # holes only where an object was
     again = augment.nerf_artifacts(h, np.random.default_rng(1), fog_max_m=0.03, hole_fraction=0.3, rim_loss_prob=1.0)
     assert np.array_equal(np.isnan(out), np.isnan(again)) and np.array_equal(out[seen], again[seen])
-
-
-def test_floaters_stand_on_the_bare_table_and_teach_that_no_grasp_holds_there(dataset):
-    h = np.zeros((64, 64), dtype=np.float32)
-    h[10:30, 10:30] = 0.08
-    outs = [
-        augment.nerf_artifacts(h, np.random.default_rng(s), 0.0, 0.0, 0.0, 8, floater_top_m=0.35) for s in range(20)
-    ]
-    assert sum((out[h == 0] > 0.01).any() for out in outs) >= 15  # up to 8 a map: most maps have some
-    assert all(out.max() <= 0.35 for out in outs)  # no higher than the heightmap's top
-    assert all(np.array_equal(out[10:30, 10:30], h[10:30, 10:30]) for out in outs)  # none lands on the object
-    # through the data set, warps off so that pixels stay put: the artifacts' surfaces over the table get target 0
-    still = {"location_shift_frac": 0.0, "location_shear_deg": 0.0, "location_scale_min": 1.0, "hole_fraction": 0.0}
-    train = {"nerf_artifact_prob": 1.0, "rim_loss_prob": 0.0, **still}
-    config = configs.from_dict(Config, {"train": train}).train
-    entries = read_index(dataset, "train")
-    samples = SceneSamples(dataset, entries, config, 8, 8, True, 0, "heightmap_gt")
-    plain = SceneSamples(
-        dataset, entries, dataclasses.replace(config, nerf_artifact_prob=0.0), 8, 8, True, 0, "heightmap_gt"
-    )
-    truth = np.nan_to_num(samples.scene(0).heightmap_m) >= 0.005
-    sample, before = samples[0], plain[0]
-    nothing = sample["mask"].numpy() & ~truth
-    target, target_before = sample["loc_target"].numpy(), before["loc_target"].numpy()
-    assert nothing.sum() > 20 and (target[nothing] == 0).mean() > 0.9  # labels may fall there; most pixels are 0
-    assert np.array_equal(target[~nothing], target_before[~nothing])  # the objects' targets are as they were
