@@ -59,9 +59,9 @@ class DeclutterConfig:
     early_stop_confidence: float = 0.7
     """capture stops once Rad-Net's best grasp on the 0.9-transmittance heightmap is at least this confident
     (calibrated: the chance its label holds) — 0.7, chosen on 300 held-out ground-truth scenes
-    (`train --evaluate`'s early_stop.png, docs/radnet_early_stop.png): 93 % of the scenes that reach it hold,
-    and 60 % reach it of the 66 % that have a grasp that holds at all; lower thresholds stop more scenes
-    at 87–92 %. Far above the ≤ 1 % of upside-down glasses (Evo-NeRF D.3). `captures: [full]` runs record
+    (`train --evaluate`'s early_stop.png, docs/radnet_early_stop.png): 95 % of the scenes that reach it hold,
+    and 63 % reach it of the 66 % that have a grasp that holds at all; lower thresholds stop a few more scenes
+    at 92–95 %. Far above the ≤ 0.2 % of upside-down glasses (Evo-NeRF D.3). `captures: [full]` runs record
     each check's confidence, for choosing it on NeRF depth once that is not fog"""
     early_stop_every: int = 4
     """frames between two early-stop checks (heightmap render + Rad-Net) — our choice"""
