@@ -339,7 +339,7 @@ def finite_pixels(rgb: np.ndarray) -> np.ndarray:
     rgb = np.where(bad[..., None], 0.0, rgb)
     while bad.any() and not bad.all():
         known = (~bad).astype(np.float64)
-        sums = np.stack([ndimage.convolve(rgb[..., c] * known, np.ones((3, 3)), mode="constant") for c in range(3)], -1)
+        sums = ndimage.convolve(rgb * known[..., None], np.ones((3, 3, 1)), mode="constant")
         counts = ndimage.convolve(known, np.ones((3, 3)), mode="constant")
         reached = bad & (counts > 0)
         rgb[reached] = sums[reached] / counts[reached][:, None]
