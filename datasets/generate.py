@@ -35,13 +35,15 @@ from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
 from evonerf.nerf.config import NeRFConfig
+from evonerf.pointcloud import CloudConfig
 from radnet.heightmap import HeightmapConfig
+from sixdof.config import SixDofConfig
 
 __all__ = ["DatasetConfig", "GeneratorConfig", "scene_seed", "scene_split", "generate_scene", "generate", "STAGES"]
 
 log = logging.getLogger(__name__)
 
-STAGES = ("compose", "labels", "render", "nerf", "write")
+STAGES = ("compose", "labels", "render", "nerf", "sixdof", "write")
 PREVIEW_VIEWS = 4
 """Capture views kept in each record (uint8 RGB) so `evonerf dataset show` can draw what the NeRF saw."""
 
@@ -70,6 +72,9 @@ class DatasetConfig:
     label_cache: str = ""
     """folder of cached library labels, shareable between datasets (keyed by mesh and config);
     empty: DATASET/labels"""
+    sixdof: bool = False
+    """also sample 6-DoF candidates on each scene's ground-truth cloud and label them on the true meshes
+    (`sixdof_*` arrays, what `evonerf train --model sixdof` reads) — off: Rad-Net needs none"""
 
 
 @dataclass
@@ -88,6 +93,8 @@ class GeneratorConfig:
     grasps: GraspConfig = field(default_factory=GraspConfig)
     heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)
     nerf: NeRFConfig = field(default_factory=NeRFConfig)
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    sixdof: SixDofConfig = field(default_factory=SixDofConfig)
 
     @classmethod
     def of(cls, config) -> "GeneratorConfig":
@@ -153,6 +160,30 @@ def _label_store(config, cache_dir: Path | None):
     return _STORES[key]
 
 
+def _sixdof_arrays(scene, config, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """6-DoF candidates on the scene's ground-truth cloud (the capture views' true depth), labelled on its meshes."""
+    from datasets.trajectory import capture_poses, intrinsics, view_poses
+    from evonerf.camera import Camera
+    from evonerf.pointcloud import fuse_depths
+    from evonerf.rgbd import true_depth
+    from sixdof.candidates import context_points, sample_candidates
+    from sixdof.labels import label_candidates
+
+    t = dataclasses.replace(config.trajectory, n_views=config.dataset.n_views)
+    K = intrinsics(t)
+    cameras = [Camera(K, view_poses(T, t, rng)[0], t.width_px, t.height_px) for T in capture_poses(t)]
+    cloud = fuse_depths([true_depth(scene, c) for c in cameras], cameras, config.cloud)
+    candidates = sample_candidates(cloud, config.grasps.gripper, config.sixdof, rng)
+    quality, object_ids = label_candidates(scene, candidates, config.grasps, rng)
+    return {
+        "sixdof_context": context_points(cloud, candidates, config.sixdof, rng).astype(np.float16),
+        "sixdof_T_world_grasp": candidates.T_world_grasp.astype(np.float32),
+        "sixdof_widths": candidates.widths.astype(np.float32),
+        "sixdof_quality": quality.astype(np.float32),
+        "sixdof_object_ids": object_ids.astype(np.int32),
+    }
+
+
 def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir: str | None = None) -> dict:
     """Make and write scene `index` of the dataset at `root`; returns its `index.jsonl` line.
 
@@ -176,7 +207,8 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
     numba.set_num_threads(min(config.dataset.threads_per_scene, numba.config.NUMBA_NUM_THREADS))
     seed = scene_seed(config.seed, index)
     # Each stage draws from its own stream, so skipping one (depth_source: gt) leaves the others unchanged.
-    compose_seq, _, render_seq, nerf_seq = np.random.SeedSequence(seed).spawn(4)  # labels: the store's seed
+    # labels: the store's seed
+    compose_seq, _, render_seq, nerf_seq, sixdof_seq = np.random.SeedSequence(seed).spawn(5)
     entry = {
         "id": fmt.scene_id(index),
         "split": scene_split(config.seed, index, config.dataset.test_fraction),
@@ -213,6 +245,9 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
                 arrays["heightmap_nerf"] = _nerf_heightmap(views, clean, config, int(nerf_seq.generate_state(1)[0]))
             picks = np.linspace(0, len(views) - 1, min(PREVIEW_VIEWS, len(views))).round().astype(int)
             arrays["preview_rgb"] = np.stack([np.rint(views[i].rgb * 255).astype(np.uint8) for i in picks])
+        if config.dataset.sixdof:
+            with _timed(seconds, "sixdof"):
+                arrays.update(_sixdof_arrays(scene, config, np.random.default_rng(sixdof_seq)))
         with _timed(seconds, "write"):  # the ground-truth heightmap, then the record
             arrays["heightmap_gt"] = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
             arrays.update(

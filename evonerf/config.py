@@ -16,11 +16,13 @@ from datasets.trajectory import TrajectoryConfig
 from evonerf.declutter.config import DeclutterConfig
 from evonerf.nerf.config import EvolveConfig, NeRFConfig
 from evonerf.planners.config import PlannerConfig
+from evonerf.pointcloud import CloudConfig
 from evonerf.rgbd import RGBDConfig
 from evonerf.service.config import ServiceConfig
 from evonerf.sim.config import SimConfig
 from radnet.config import PredictConfig, RadNetConfig
 from radnet.heightmap import HeightmapConfig
+from sixdof.config import SixDofConfig
 from train.config import TrainConfig
 
 __all__ = ["Config"]
@@ -47,6 +49,8 @@ class Config:
     evolve: EvolveConfig = field(default_factory=EvolveConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    sixdof: SixDofConfig = field(default_factory=SixDofConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     declutter: DeclutterConfig = field(default_factory=DeclutterConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)

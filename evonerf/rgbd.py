@@ -27,9 +27,10 @@ from configs import InputError
 from datasets.objects import OPAQUE_KINDS
 from datasets.scene import Scene
 from evonerf.camera import Camera
+from evonerf.pointcloud import depth_points
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["RGBDConfig", "rgbd_depth", "depth_to_heightmap", "fuse_heightmaps", "rgbd_heightmap"]
+__all__ = ["RGBDConfig", "rgbd_depth", "true_depth", "depth_to_heightmap", "fuse_heightmaps", "rgbd_heightmap"]
 
 
 @dataclass
@@ -132,6 +133,17 @@ def rgbd_depth(
     return _depth(_SceneCaster(scene, config.opaque_kinds), camera, config, rng)
 
 
+def true_depth(scene: Scene, camera: Camera) -> np.ndarray:
+    """The exact z-depth image of a scene, glass read as a surface (what a perfect sensor sees), NaN = nothing.
+
+    The table is the plane z = 0. (camera.height, camera.width) float32, metres.
+    """
+    origins, directions = camera.pixel_rays()
+    t_behind, t_glass, _ = _SceneCaster(scene, opaque_kinds=()).cast(origins, directions)
+    z = np.minimum(t_behind, t_glass) * (directions @ camera.T_world_cam[:3, 2])
+    return np.where(np.isfinite(z) & (z > 0), z, np.nan).reshape(camera.height, camera.width).astype(np.float32)
+
+
 def depth_to_heightmap(depth: np.ndarray, camera: Camera, spec: HeightmapSpec) -> np.ndarray:
     """Back-project a z-depth image to world points and keep the highest point per heightmap cell.
 
@@ -143,14 +155,7 @@ def depth_to_heightmap(depth: np.ndarray, camera: Camera, spec: HeightmapSpec) -
     Returns:
         (size_px, size_px) float32 height above the table (world z), metres; NaN where no point fell.
     """
-    depth = np.asarray(depth, dtype=np.float64)
-    if depth.shape != (camera.height, camera.width):
-        raise InputError(f"depth image has shape {depth.shape}, the camera's is {(camera.height, camera.width)}")
-    origins, directions = camera.pixel_rays()
-    z_cam = depth.ravel()
-    valid = np.isfinite(z_cam) & (z_cam > 0)
-    cos = directions[valid] @ camera.T_world_cam[:3, 2]
-    points = origins[valid] + directions[valid] * (z_cam[valid] / cos)[:, None]
+    points = depth_points(depth, camera)
     u, v = spec.world_to_pixel(points[:, 0], points[:, 1])
     ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
     inside = (ui >= 0) & (ui < spec.size_px) & (vi >= 0) & (vi < spec.size_px)

@@ -13,7 +13,7 @@ from evonerf.config import Config
 COMMAND = ("dataset", "generate")
 GROUP_HELP = "generate and inspect synthetic glass datasets"
 HELP = "generate scenes with NeRF and ground-truth heightmaps and grasp labels (rerun the same command to resume)"
-SECTIONS = ("dataset", "scene", "grasps", "trajectory", "render", "nerf", "heightmap")
+SECTIONS = ("dataset", "scene", "grasps", "trajectory", "render", "nerf", "heightmap", "cloud", "sixdof")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
