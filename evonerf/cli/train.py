@@ -15,8 +15,8 @@ from evonerf.config import Config
 
 COMMAND = ("train",)
 GROUP_HELP = ""
-HELP = "train Rad-Net (C8 location U-Net + C16/C2 rotation net) on a dataset folder"
-SECTIONS = ("radnet", "train", "predict", "grasps", "heightmap")
+HELP = "train Rad-Net (C8 location U-Net + C16/C2 rotation net), or the 6-DoF scorer, on a dataset folder"
+SECTIONS = ("radnet", "train", "predict", "grasps", "heightmap", "sixdof")
 
 PRESET_LAYERS = ("radnet",)
 """The training recipe configs/radnet.yaml (Evo-NeRF C.3), laid over --preset before --config and options."""
@@ -27,6 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="run folder for checkpoints, logs, metrics, pictures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
+        "--model",
+        choices=("radnet", "sixdof"),
+        default="radnet",
+        help="radnet: top-down Rad-Net on heightmaps; sixdof: the 6-DoF scorer on the dataset's sixdof_* candidates",
+    )
+    parser.add_argument(
         "--evaluate",
         type=Path,
         metavar="CKPT",
@@ -35,10 +41,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, config: Config) -> None:
-    from train.fit import evaluate, fit  # Lightning loads only when a training run starts
-
     args.out.mkdir(parents=True, exist_ok=True)
     configs.save_yaml(config, args.out / "config.yaml")
+    if args.model == "sixdof":
+        from train import sixdof  # Lightning loads only when a training run starts
+
+        if args.evaluate is not None:
+            result = sixdof.evaluate(config, args.evaluate, args.data, args.out)
+        else:
+            result = sixdof.fit(config, args.data, args.out, progress=not args.no_progress)
+        print(json.dumps({k: result.get(k) for k in ("checkpoint", "val_scenes", "val_candidates", "val")}))
+        return
+    from train.fit import evaluate, fit
+
     if args.evaluate is not None:
         result = evaluate(config, args.evaluate, args.data, args.out)
         print(
