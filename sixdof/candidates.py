@@ -24,9 +24,6 @@ from sixdof.config import SixDofConfig
 
 log = logging.getLogger(__name__)
 
-_FAR_SIDE_COS = 0.5
-"""a run of material needs a point whose normal is within 60° of the closing axis: the surface the far jaw meets"""
-
 __all__ = ["SixDofGrasp", "Candidates", "sample_candidates", "hand_collides", "context_points"]
 
 
@@ -100,25 +97,15 @@ def _turned(vectors: np.ndarray, max_angle: float, rng: np.random.Generator) -> 
     return np.cos(angle) * vectors + np.sin(angle) * side
 
 
-def _material_run(x: np.ndarray, facing: np.ndarray, gap: float) -> tuple[float, float] | None:
-    """(lo, hi) along the closing axis of the run of slab points (no two neighbours `gap` apart) that holds the one
-    nearest 0, if the run has a surface facing the far jaw (normal within 60° of the axis); else None.
-
-    Without that far surface the run is one side of something solid or wider than the cloud shows: the far jaw
-    would close inside it, where a cloud has no points to collide with.
-    """
+def _material_run(x: np.ndarray, gap: float) -> tuple[float, float] | None:
+    """(lo, hi) of the run of positions `x` (no two neighbours `gap` apart) holding the one nearest 0; None if none."""
     if not len(x):
         return None
-    order = np.argsort(x)
-    x, facing = x[order], facing[order]
+    x = np.sort(x)
     start = int(np.argmin(np.abs(x)))
     breaks = np.nonzero(np.diff(x) >= gap)[0]  # a break after index b
-    lo = breaks[breaks < start]
-    hi = breaks[breaks >= start]
-    first, last = (lo[-1] + 1 if len(lo) else 0), (hi[0] if len(hi) else len(x) - 1)
-    if facing[first : last + 1].max() < _FAR_SIDE_COS:
-        return None
-    return float(x[first]), float(x[last])
+    lo, hi = breaks[breaks < start], breaks[breaks >= start]
+    return float(x[lo[-1] + 1] if len(lo) else x[0]), float(x[hi[0]] if len(hi) else x[-1])
 
 
 def sample_candidates(
@@ -133,7 +120,7 @@ def sample_candidates(
     axes = _turned(-normals[seeds], config.axis_noise_rad, rng)  # from the seen side into the material
     # e1: the most downward direction perpendicular to the axis (any, for a vertical axis); the approaches turn
     # from it over half a turn (the other half mirrors into the same hemisphere), each jittered within its share
-    e1 = np.array([0.0, 0.0, -1.0]) - axes[:, 2:] * axes
+    e1 = np.array([0.0, 0.0, -1.0]) + axes[:, 2:] * axes  # −z minus its part along the axis
     vertical = np.linalg.norm(e1, axis=1) < 1e-6
     e1[vertical] = np.cross(axes[vertical], rng.standard_normal((int(vertical.sum()), 3)))
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
@@ -164,7 +151,7 @@ def sample_candidates(
             & (local[:, 2] <= tip)
             & (local[:, 2] >= tip - g.finger_length_m)
         )
-        run = _material_run(local[slab, 0], normals[neighbours][slab] @ axes[i], config.material_gap_m)
+        run = _material_run(local[slab, 0], config.material_gap_m)
         if run is None:
             continue
         lo, hi = run
