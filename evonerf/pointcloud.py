@@ -35,6 +35,9 @@ class CloudConfig:
     """points higher than this above the table are dropped, metres — 0.35, the NeRF depth's ceiling"""
     floor_m: float = -0.01
     """points lower than this are dropped (the table top is z = 0), metres — our choice (a centimetre of noise)"""
+    nerf_views: int = 12
+    """capture views, evenly spread over a pass, at which the NeRF's 0.9-transmittance depth is rendered for its
+    cloud — 12, our choice (RGBGrasp renders its capture views; 12 of 52 cost about as much as 100 NeRF steps)"""
     normal_neighbours: int = 12
     """neighbours whose principal axes give a point's normal — 12, our choice (Open3D's hybrid search uses ~30
     within a radius; glass walls a few voxels thick need fewer)"""

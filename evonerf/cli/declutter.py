@@ -25,12 +25,17 @@ SECTIONS = (
     "predict",
     "planner",
     "rgbd",
+    "cloud",
+    "sixdof",
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="run folder to write (an existing one resumes)")
-    parser.add_argument("--methods", help="comma-separated: evonerf,scratch,analytic,oracle,rgbd")
+    parser.add_argument(
+        "--methods",
+        help="comma-separated: evonerf,scratch,analytic,oracle,label,rgbd,sixdof,sixdof_gt,sixdof_rgbd",
+    )
     parser.add_argument("--captures", help="comma-separated capture modes: early,full")
     parser.add_argument("--scenes", type=int, help="number of scenes (declutter.n-scenes)")
     parser.add_argument("--objects", type=int, help="objects per scene (declutter.n-objects)")
@@ -128,7 +133,9 @@ def run(args: argparse.Namespace, config: Config) -> None:
         print(
             f"{method}: success {m['success_rate'] if m['success_rate'] is None else round(m['success_rate'], 3)}, "
             f"cleared {round(m['cleared_rate'], 3)}, {m['grasps']} grasps executed, {m['no_grasp']} attempts without "
-            f"a grasp, coverage {round(m['coverage'], 3)}, {m['mean_frames_captured']} frames/grasp"
+            f"a grasp, coverage {round(m['coverage'], 3)}"
+            + (f" (6-DoF {round(m['coverage_sixdof'], 3)})" if "coverage_sixdof" in m else "")
+            + f", {m['mean_frames_captured']} frames/grasp"
         )
     print(f"records: {args.out / 'grasps.jsonl'}, {args.out / 'rounds.jsonl'}; metrics: {args.out / 'metrics.json'}")
     print(f"pictures: {args.out / 'rates.png'} and {args.out / 'grasps'}/*.png")

@@ -17,6 +17,9 @@ METHODS = {
     "oracle": "Rad-Net on the ground-truth heightmap (no capture): what Rad-Net does with perfect depth",
     "label": "the best ground-truth labels, fitted like Rad-Net's grasps: the upper bound of any planner",
     "rgbd": "Rad-Net on a simulated depth sensor, which reads glass as what is behind it or nothing",
+    "sixdof": "6-DoF grasps of the learned scorer on the evolving NeRF's point cloud (RGBGrasp's mode)",
+    "sixdof_gt": "6-DoF grasps of the learned scorer on the ground-truth point cloud of the capture views",
+    "sixdof_rgbd": "6-DoF grasps of the learned scorer on the simulated depth sensor's point cloud",
 }
 """the planners the loop compares, each with what it is (see `evonerf.declutter.methods`)"""
 CAPTURES = ("early", "full")

@@ -30,6 +30,7 @@ from evonerf.declutter.table import SimTable
 from evonerf.nerf.evolve import removal_box
 from evonerf.planners.label import coverage
 from radnet.heightmap import HeightmapSpec
+from sixdof.candidates import SixDofGrasp
 
 __all__ = ["run_round", "scene_seed", "steps_per_frame", "reset_boxes", "pick_grasp"]
 
@@ -86,7 +87,10 @@ def pick_grasp(grasps: list, failed: list, exclusion_m: float):
 
 
 def _grasp_json(grasp) -> dict:
-    return {k: round(float(getattr(grasp, k)), 6) for k in ("x", "y", "z", "theta", "width")}
+    record = {k: round(float(getattr(grasp, k)), 6) for k in ("x", "y", "z", "theta", "width")}
+    if isinstance(grasp, SixDofGrasp):
+        record["T_world_grasp"] = np.round(grasp.T_world_grasp, 6).tolist()
+    return record
 
 
 def run_round(
@@ -146,6 +150,13 @@ def run_round(
         dict(object_id=o.object_id, kind=o.kind, resting=resting_side(o.T_world_obj), covered=covered[o.object_id])
         for o in table.scene().objects
     ]
+    if method.reads == "cloud":  # which objects a 6-DoF grasp can take, beside the top-down coverage
+        from evonerf.planners.sixdof import sixdof_coverage
+
+        cameras = [Camera(K, T, config.trajectory.width_px, config.trajectory.height_px) for T in clean_poses]
+        covered_sixdof = sixdof_coverage(table.scene(), cameras, config, np.random.default_rng(seed))
+        for o in objects:
+            o["covered_sixdof"] = covered_sixdof[o["object_id"]]
     records: list[dict] = []
     failures_in_row = 0
     failed_here: list = []  # failed grasps since the table last changed
@@ -188,7 +199,10 @@ def run_round(
                     break
             start = time.perf_counter()
             heightmap = perception.heightmap(table)
-            grasps, _ = method.planner.plan(heightmap, spec)
+            if method.reads == "cloud":
+                grasps, _ = method.planner.plan(perception.cloud(table))
+            else:
+                grasps, _ = method.planner.plan(heightmap, spec)
             compute_s += time.perf_counter() - start
             truth = gt_heightmap(table.scene(), spec)
             heightmap_error, floaters = footprint_error(heightmap, truth), floater_fraction(heightmap, truth)
@@ -249,6 +263,7 @@ def run_round(
         kinds=kinds,
         objects=objects,
         covered=sum(covered.values()),
+        **({"covered_sixdof": sum(o["covered_sixdof"] for o in objects)} if method.reads == "cloud" else {}),
         attempts=len(records),
         successes=successes,
         cleared=successes,

@@ -8,10 +8,14 @@
 | `oracle` | ground-truth heights (no capture) | Rad-Net |
 | `label` | ground-truth heights (no capture) | the best ground-truth label, fitted as Rad-Net is: the upper bound |
 | `rgbd` | a simulated depth sensor that misreads glass, views fused | Rad-Net |
+| `sixdof` | the evolving NeRF's depth at the capture views, fused into a point cloud | the 6-DoF scorer |
+| `sixdof_gt` | the true depth of the capture views, fused into a point cloud | the 6-DoF scorer |
+| `sixdof_rgbd` | the simulated depth sensor's views, fused into a point cloud | the 6-DoF scorer |
 
 Every perception takes the frames of a capture pass (`observe`), trains between them (`train`), and renders the
-top-down heightmap Rad-Net reads (`heightmap`); `after_grasp` tells it what was executed and where objects
-left or moved. `evonerf.declutter.remote` runs the evolving NeRF and Rad-Net in a service instead.
+top-down heightmap Rad-Net reads (`heightmap`) and, for the 6-DoF planner, the point cloud (`cloud`);
+`after_grasp` tells it what was executed and where objects left or moved. `evonerf.declutter.remote` runs the
+evolving NeRF and Rad-Net in a service instead.
 """
 
 from __future__ import annotations
@@ -25,9 +29,10 @@ from configs import InputError
 from datasets.heightmap import gt_heightmap
 from evonerf.camera import Camera
 from evonerf.declutter.config import METHODS
+from evonerf.pointcloud import PointCloud, fuse_depths
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["Method", "build_method", "NeRFPerception", "RGBDPerception", "OraclePerception"]
+__all__ = ["Method", "build_method", "NeRFPerception", "RGBDPerception", "OraclePerception", "TrueDepthPerception"]
 
 
 class NeRFPerception:
@@ -39,6 +44,7 @@ class NeRFPerception:
         self.config, self.spec, self.seed, self.evolving = config, spec, seed, evolving
         self.trainer = None
         self.passes = 0
+        self.pass_frames: list[tuple[int, Camera]] = []  # this pass's frames: trainer index, camera
 
     def begin_pass(self) -> None:
         from evonerf.nerf.trainer import NeRFTrainer
@@ -46,9 +52,11 @@ class NeRFPerception:
         if self.trainer is None or not self.evolving:  # the evolving NeRF keeps its weights and its frames
             self.trainer = NeRFTrainer(self.config.nerf, device=self.config.device, seed=self.seed + self.passes)
         self.passes += 1
+        self.pass_frames = []
 
     def observe(self, table, camera: Camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
-        self.trainer.add_frame(table.render(camera, seed), T_world_cam_believed, camera.K)
+        index = self.trainer.add_frame(table.render(camera, seed), T_world_cam_believed, camera.K)
+        self.pass_frames.append((index, camera))
 
     def train(self, steps: int) -> None:
         if steps > 0:
@@ -60,6 +68,16 @@ class NeRFPerception:
 
     def heightmap(self, table) -> np.ndarray:
         return self.trainer.render_heightmap(self.spec.pixel_centres_world())
+
+    def cloud(self, table) -> PointCloud:
+        """The NeRF's depth at `cloud.nerf_views` of this pass's views (their refined poses), fused."""
+        n = min(self.config.cloud.nerf_views, len(self.pass_frames))
+        picks = np.linspace(0, len(self.pass_frames) - 1, n).round().astype(int) if n else []
+        cameras = [
+            Camera(c.K, self.trainer.refined_pose(i), c.width, c.height)
+            for i, c in (self.pass_frames[p] for p in picks)
+        ]
+        return fuse_depths([self.trainer.render_depth(c) for c in cameras], cameras, self.config.cloud)
 
     def after_grasp(self, grasp, success: bool, boxes: list[np.ndarray]) -> None:
         # the occupancy-masked reset: the boxes' cells are emptied and old frames stop training rays through them
@@ -78,10 +96,11 @@ class RGBDPerception:
         self.config, self.spec = config, spec
         self.rng = np.random.default_rng(seed)
         self.views: list[np.ndarray] = []
+        self.depths: list[tuple[np.ndarray, Camera]] = []
         self._scene = None
 
     def begin_pass(self) -> None:
-        self.views, self._scene = [], None
+        self.views, self.depths, self._scene = [], [], None
 
     def observe(self, table, camera: Camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
         from evonerf.rgbd import depth_to_heightmap, rgbd_depth
@@ -90,6 +109,10 @@ class RGBDPerception:
         depth = rgbd_depth(self._scene, camera, self.config.rgbd, self.rng)
         believed = Camera(camera.K, T_world_cam_believed, camera.width, camera.height)
         self.views.append(depth_to_heightmap(depth, believed, self.spec))
+        self.depths.append((depth, believed))
+
+    def cloud(self, table) -> PointCloud:
+        return fuse_depths(*zip(*self.depths), self.config.cloud) if self.depths else PointCloud.empty()
 
     def train(self, steps: int) -> None:
         pass
@@ -128,14 +151,41 @@ class OraclePerception:
         pass
 
 
+class TrueDepthPerception(OraclePerception):
+    """The exact depth of every capture view (`evonerf.rgbd.true_depth`, true poses), fused into a cloud; its
+    heightmap is the ground truth's."""
+
+    takes_frames = True
+
+    def __init__(self, config, spec: HeightmapSpec):
+        super().__init__(config, spec)
+        self.config = config
+        self.depths: list[tuple[np.ndarray, Camera]] = []
+
+    def begin_pass(self) -> None:
+        self.depths = []
+
+    def observe(self, table, camera, T_world_cam_believed, seed) -> None:
+        from evonerf.rgbd import true_depth
+
+        self.depths.append((true_depth(table.scene(), camera), camera))
+
+    def cloud(self, table) -> PointCloud:
+        return fuse_depths(*zip(*self.depths), self.config.cloud) if self.depths else PointCloud.empty()
+
+
 @dataclass
 class Method:
-    """A method of the comparison: its perception, its planner, and Rad-Net as the early-stop judge."""
+    """A method of the comparison: its perception, its planner, and Rad-Net as the early-stop judge.
+
+    `reads` is what the planner plans on: the perception's `heightmap` (top-down planners) or its `cloud`.
+    """
 
     name: str
     perception: object
     planner: object
     judge: object
+    reads: str = "heightmap"
 
 
 def build_method(name: str, config, net, seed: int, table=None, labels=None) -> Method:
@@ -149,12 +199,22 @@ def build_method(name: str, config, net, seed: int, table=None, labels=None) -> 
         raise InputError(f"unknown method '{name}'; methods: {', '.join(METHODS)}")
     spec = HeightmapSpec.from_config(config.heightmap)
     radnet = RadNetPlanner.from_config(net, config)
-    if name in ("evonerf", "scratch", "analytic"):
+    if name in ("evonerf", "scratch", "analytic", "sixdof"):
         perception = NeRFPerception(config, spec, seed, evolving=name != "scratch")
-    elif name == "rgbd":
+    elif name in ("rgbd", "sixdof_rgbd"):
         perception = RGBDPerception(config, spec, seed)
+    elif name == "sixdof_gt":
+        perception = TrueDepthPerception(config, spec)
     else:
         perception = OraclePerception(config, spec)
+    judge = copy.copy(radnet)  # the same net; it reads the best grasp's confidence however low, for the traces
+    judge.min_confidence = 0.0
+    if name.startswith("sixdof"):
+        from evonerf.planners.sixdof import SixDofPlanner
+        from sixdof.network import load
+
+        planner = SixDofPlanner(load(config.sixdof.checkpoint or None), config.sixdof, config.grasps.gripper, seed)
+        return Method(name, perception, planner, judge, reads="cloud")
     if name == "analytic":
         planner = AnalyticPlanner.from_config(config)
     elif name == "label":
@@ -163,6 +223,4 @@ def build_method(name: str, config, net, seed: int, table=None, labels=None) -> 
         planner = LabelPlanner(labels, table.scene, config.planner.k, config.grasps.min_quality)
     else:
         planner = radnet
-    judge = copy.copy(radnet)  # the same net; it reads the best grasp's confidence however low, for the traces
-    judge.min_confidence = 0.0
     return Method(name, perception, planner, judge)

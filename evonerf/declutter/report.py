@@ -2,7 +2,8 @@
 
 `metrics` sums the records; `tables_markdown` writes Table 1 (successes per object kind, early stop vs full
 capture) and Table 2 (objects cleared per scene) of Evo-NeRF's supplement, and Table 3 (coverage: objects with a
-top-down label that holds, by kind and resting pose); `bar_chart` and `grasp_picture` draw them.
+top-down label that holds, by kind and resting pose; Table 4 the same for 6-DoF grasps where a 6-DoF method ran);
+`bar_chart` and `grasp_picture` draw them.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
     executed = sum(g["grasp"] is not None for g in grasps)
     objects = sum(r["n_objects"] for r in rounds)
     covered = sum(r.get("covered", 0) for r in rounds)
-    return {
+    out = {
         "success_rate": sum(g["success"] for g in grasps) / executed if executed else None,
         "cleared_rate": sum(r["cleared"] for r in rounds) / objects if objects else None,
         "coverage": covered / objects if objects else None,
@@ -41,6 +42,9 @@ def _summary(grasps: list[dict], rounds: list[dict]) -> dict:
         "median_heightmap_error_m": _median_recorded(grasps, "heightmap_error_m"),
         "median_heightmap_floaters": _median_recorded(grasps, "heightmap_floaters"),
     }
+    if rounds and all("covered_sixdof" in r for r in rounds):
+        out["coverage_sixdof"] = sum(r["covered_sixdof"] for r in rounds) / objects
+    return out
 
 
 def _median_recorded(grasps: list[dict], key: str) -> float | None:
@@ -54,7 +58,8 @@ def metrics(grasps: list[dict], rounds: list[dict]) -> dict:
 
     success_rate = successful grasps / executed grasps (an attempt where the planner found none is counted in
     no_grasp); cleared_rate = objects removed / objects on the tables; coverage = objects with a top-down label
-    of quality >= grasps.min_quality / objects;
+    of quality >= grasps.min_quality / objects (coverage_sixdof: the same for sampled 6-DoF candidates, where a
+    6-DoF method ran);
     mean_seconds_per_grasp = simulated capture seconds + measured compute seconds, per attempt.
     """
     out: dict = {}
@@ -108,21 +113,31 @@ def tables_markdown(grasps: list[dict], rounds: list[dict], preset: str) -> str:
         n = next(r["n_objects"] for r in rounds if r["scene"] == scene)
         cells = [by_key.get((scene, m, c)) for m, c in columns]
         lines.append(f"| {scene} ({n}) | " + " | ".join(str(r["cleared"]) if r else "–" for r in cells) + " |")
-    return "\n".join(lines + [""] + coverage_markdown(rounds)) + "\n"
+    lines += [""] + coverage_markdown(rounds)
+    if any("covered_sixdof" in o for r in rounds for o in r.get("objects", [])):
+        lines += [""] + coverage_markdown(rounds, "covered_sixdof")
+    return "\n".join(lines) + "\n"
 
 
-def coverage_markdown(rounds: list[dict]) -> list[str]:
-    """Table 3: objects with at least one top-down label that holds, by kind and by resting pose (each scene once)."""
-    objects = {(r["scene"], o["object_id"]): o for r in rounds for o in r.get("objects", [])}
+_COVERAGE_TITLES = {
+    "covered": "Table 3 — coverage: objects with a collision-free top-down label that holds / objects.",
+    "covered_sixdof": "Table 4 — 6-DoF coverage: objects with a sampled collision-free 6-DoF grasp that holds.",
+}
+
+
+def coverage_markdown(rounds: list[dict], key: str = "covered") -> list[str]:
+    """Table 3 (`covered`: a top-down label holds) or 4 (`covered_sixdof`: a 6-DoF candidate holds), by kind and by
+    resting pose, each scene's objects once."""
+    objects = {(r["scene"], o["object_id"]): o for r in rounds for o in r.get("objects", []) if key in o}
     if not objects:
         return []
     cells: dict = defaultdict(lambda: [0, 0])
     for o in objects.values():
-        for key in ((o["kind"], o["resting"]), (o["kind"], "all"), ("all", o["resting"]), ("all", "all")):
-            cells[key][0] += o["covered"]
-            cells[key][1] += 1
+        for cell in ((o["kind"], o["resting"]), (o["kind"], "all"), ("all", o["resting"]), ("all", "all")):
+            cells[cell][0] += o[key]
+            cells[cell][1] += 1
     restings = ["upright", "side", "upside_down", "all"]
-    lines = ["Table 3 — coverage: objects with a collision-free top-down label that holds / objects.", ""]
+    lines = [_COVERAGE_TITLES[key], ""]
     lines += ["| object | " + " | ".join(r.replace("_", " ") for r in restings) + " |", "|---" * 5 + "|"]
     for kind in sorted({k for k, _ in cells if k != "all"}) + ["all"]:
         row = [f"{cells[(kind, r)][0]}/{cells[(kind, r)][1]}" if (kind, r) in cells else "–" for r in restings]

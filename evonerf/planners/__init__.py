@@ -2,7 +2,8 @@
 
 `Planner` is the protocol (`plan(heightmap_m, spec) -> grasps, scores`); `RadNetPlanner` wraps Rad-Net's
 inference, `AnalyticPlanner` plans from heightmap geometry alone (Dex-Net 2.0's analytic baseline in spirit,
-not its learned GQ-CNN). Names load on first use, so the config sections import without torch.
+not its learned GQ-CNN). `SixDofPlanner` plans 6-DoF grasps on a point cloud instead (`plan(cloud)`).
+Names load on first use, so the config sections import without torch.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ _SOURCES = {
     "AnalyticPlanner": "evonerf.planners.analytic",
     "RadNetPlanner": "evonerf.planners.learned",
     "LabelPlanner": "evonerf.planners.label",
+    "SixDofPlanner": "evonerf.planners.sixdof",
     "AnalyticConfig": "evonerf.planners.config",
     "PlannerConfig": "evonerf.planners.config",
 }

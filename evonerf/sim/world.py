@@ -29,6 +29,7 @@ from evonerf.sim.body import Body  # noqa: E402
 from evonerf.sim.config import SimConfig  # noqa: E402
 from evonerf.sim.gripper import Gripper, write_gripper_urdf  # noqa: E402
 from radnet.heightmap import TopDownGrasp  # noqa: E402
+from sixdof.candidates import SixDofGrasp  # noqa: E402
 
 __all__ = ["World", "GraspOutcome", "GraspReason"]
 
@@ -168,11 +169,13 @@ class World:
                 return False
         return True
 
-    def execute_grasp(self, grasp: TopDownGrasp | np.ndarray, width_m: float | None = None) -> GraspOutcome:
+    def execute_grasp(
+        self, grasp: TopDownGrasp | SixDofGrasp | np.ndarray, width_m: float | None = None
+    ) -> GraspOutcome:
         """Try one grasp: pre-grasp, approach along the grasp frame's +z, close, lift along world +z.
 
         Args:
-            grasp: a `TopDownGrasp` (its pose and width are used) or a (4, 4) `T_world_grasp` whose
+            grasp: a `TopDownGrasp` or `SixDofGrasp` (its pose and width are used) or a (4, 4) `T_world_grasp` whose
                 x is the closing axis and +z the approach; the origin is midway between the finger pads.
             width_m: the object width between the contacts, metres; required with a matrix, overrides
                 a `TopDownGrasp`'s width. The jaws open to width + 2 × `open_margin_m` of the
@@ -184,6 +187,9 @@ class World:
         """
         if isinstance(grasp, TopDownGrasp):
             T_world_grasp = _check_pose(grasp.T_world_grasp())
+            width_m = grasp.width if width_m is None else width_m
+        elif isinstance(grasp, SixDofGrasp):
+            T_world_grasp = _check_pose(grasp.T_world_grasp)
             width_m = grasp.width if width_m is None else width_m
         else:
             T_world_grasp = _check_pose(grasp)
