@@ -270,3 +270,24 @@ def test_a_removed_object_renders_as_empty_table_after_the_reset_and_a_few_frame
         perception.observe(table, camera, camera.T_world_cam, 0)
     perception.train(300)
     assert np.nanmedian(np.abs(perception.heightmap(table)[under])) < 0.02  # the table, not the sphere's ghost
+
+
+def test_sixdof_gt_grasps_boxes_in_6dof_and_records_its_coverage(tmp_path, net):
+    """The 6-DoF path end to end: true-depth cloud, candidates, a (tiny, untrained) scorer, pybullet."""
+    from sixdof.network import SixDofNet
+    from sixdof.network import save as save_sixdof
+
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    checkpoint = save_sixdof(SixDofNet(_config().sixdof), tmp_path / "sixdof.ckpt")
+    config = _config(methods=("sixdof_gt",), captures=("full",), n_objects=2)
+    config.trajectory = dataclasses.replace(config.trajectory, n_views=12, width_px=160, height_px=90)
+    config.sixdof = dataclasses.replace(config.sixdof, checkpoint=str(checkpoint), min_confidence=0.0)
+    summary = run_declutter(config, net, tmp_path / "run", meshes={"box": _box()}, progress=False)
+    grasps, rounds = read_records(tmp_path / "run")
+    _check_adds_up(grasps, rounds, summary)
+    executed = [g for g in grasps if g["grasp"] is not None]
+    assert executed and all(np.asarray(g["grasp"]["T_world_grasp"]).shape == (4, 4) for g in executed)
+    assert [o["covered_sixdof"] for o in rounds[0]["objects"]] == [True, True]  # a post has 6-DoF grasps that hold
+    assert summary["sixdof_gt"]["coverage_sixdof"] == 1.0
+    assert "Table 4" in (tmp_path / "run" / "summary.md").read_text()
