@@ -34,12 +34,13 @@ class SixDofConfig:
     context_radius_m: float = 0.06
     """the network sees the cloud within this of the grasp centre, in the grasp frame, metres — our choice (the
     open hand's half span plus the finger length)"""
-    n_context_points: int = 256
-    """points per candidate the network reads (drawn with replacement where fewer) — 256, our choice
-    (PointNetGPD uses 500–1000 on a GPU)"""
-    hidden: tuple[int, ...] = (64, 128, 256)
-    """widths of the shared per-point layers before the max-pool — our choice (PointNet's 64-128-1024, smaller)"""
-    head: int = 128
+    n_context_points: int = 128
+    """points per candidate the network reads (drawn with replacement where fewer) — 128, our choice (PointNetGPD
+    uses 500–1000 on a GPU); a dataset may store more, training draws this many of them afresh every time"""
+    hidden: tuple[int, ...] = (32, 64, 128)
+    """widths of the shared per-point layers before the max-pool — our choice (PointNet's 64-128-1024; at
+    64-128-256 and 256 points a 2-core step trains 4× slower, `python -m bench.sixdof`)"""
+    head: int = 64
     """width of the scoring layer after the max-pool — our choice"""
     min_confidence: float = 0.5
     """grasps scored lower are not planned — our choice (the success threshold of the labels)"""
@@ -51,6 +52,9 @@ class SixDofConfig:
     """6-DoF detector checkpoint the `sixdof*` methods plan with; empty: the shipped one"""
     epochs: int = 30
     """training epochs of `evonerf train --model sixdof` — our choice (the loss flattens by then on 2 cores)"""
+    epoch_candidates: int = 65536
+    """training candidates drawn (without replacement within an epoch) per epoch; all of them if fewer — our
+    choice: a checkpoint and a validation every few minutes on 2 cores"""
     batch_size: int = 256
     """candidates per training step — our choice"""
     lr: float = 1e-3

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, RandomSampler
 
 import configs
 from configs import InputError
@@ -37,7 +37,7 @@ ARRAYS = ("sixdof_context", "sixdof_widths", "sixdof_quality")
 class CandidateSet(Dataset):
     """Every labelled candidate of a dataset split, in memory (float16 points); `augment` flips jaws at random."""
 
-    def __init__(self, root: str | Path, split: str, augment: bool, seed: int = 0):
+    def __init__(self, root: str | Path, split: str, augment: bool, n_points: int, seed: int = 0):
         context, widths, quality, scenes = [], [], [], []
         for number, entry in enumerate(read_index(root, split)):
             with np.load(Path(root) / entry.file) as data:
@@ -55,7 +55,11 @@ class CandidateSet(Dataset):
         self.scenes = np.concatenate(scenes)
         if not len(self.quality):
             raise InputError(f"dataset {root} has no 6-DoF candidates in split '{split}'")
-        self.augment = augment
+        if self.context.shape[1] < n_points:
+            raise InputError(
+                f"dataset {root} stores {self.context.shape[1]} context points a candidate; the net reads {n_points}"
+            )
+        self.augment, self.n_points = augment, n_points
         self.generator = torch.Generator().manual_seed(seed)
 
     def __len__(self) -> int:
@@ -63,6 +67,11 @@ class CandidateSet(Dataset):
 
     def __getitem__(self, i: int):
         context = self.context[i].float()
+        if context.shape[0] > self.n_points:  # the stored points are a random draw: any subset is one too
+            if self.augment:
+                context = context[torch.randperm(context.shape[0], generator=self.generator)[: self.n_points]]
+            else:
+                context = context[: self.n_points]
         if self.augment and torch.rand((), generator=self.generator) < 0.5:
             # the same grasp turned by π about its approach: the fingers swap, x and y change sign
             context = context * torch.tensor([-1.0, -1.0, 1.0, -1.0, -1.0, 1.0])
@@ -142,13 +151,21 @@ def fit(config, data: str | Path, out: str | Path, progress: bool = True) -> dic
     if c.epochs < 1 or c.batch_size < 1:
         raise InputError("sixdof.epochs and sixdof.batch_size must be at least 1")
     L.seed_everything(config.seed, workers=True, verbose=False)
-    train_set = CandidateSet(data, tc.train_split, augment=True, seed=config.seed)
-    val_set = CandidateSet(tc.val_data or data, tc.val_split, augment=False)
+    train_set = CandidateSet(data, tc.train_split, augment=True, n_points=c.n_context_points, seed=config.seed)
+    val_set = CandidateSet(tc.val_data or data, tc.val_split, augment=False, n_points=c.n_context_points)
     module = SixDofModule(c, tc)
     module.val_scenes = val_set.scenes
     loaders = (
         DataLoader(
-            train_set, c.batch_size, shuffle=True, num_workers=tc.num_workers, drop_last=len(train_set) > c.batch_size
+            train_set,
+            c.batch_size,
+            sampler=RandomSampler(
+                train_set,
+                num_samples=min(len(train_set), c.epoch_candidates),
+                generator=torch.Generator().manual_seed(config.seed),
+            ),
+            num_workers=tc.num_workers,
+            drop_last=len(train_set) > c.batch_size,
         ),
         DataLoader(val_set, 1024, num_workers=tc.num_workers),
     )
@@ -224,7 +241,7 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     net = load(checkpoint)
-    val_set = CandidateSet(data, config.train.val_split, augment=False)
+    val_set = CandidateSet(data, config.train.val_split, augment=False, n_points=net.config.n_context_points)
     module = SixDofModule(net.config, config.train)
     module.net = net
     module.val_scenes = val_set.scenes

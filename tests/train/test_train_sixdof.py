@@ -90,4 +90,4 @@ def test_a_dataset_without_candidates_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="--dataset.sixdof true"):
         from train.sixdof import CandidateSet
 
-        CandidateSet(root, "train", augment=False)
+        CandidateSet(root, "train", augment=False, n_points=32)
