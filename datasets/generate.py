@@ -9,10 +9,12 @@ on a Ray cluster; `index.jsonl` makes a killed run resumable.
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import functools
 import logging
 import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -42,6 +44,9 @@ from sixdof.config import SixDofConfig
 __all__ = ["DatasetConfig", "GeneratorConfig", "scene_seed", "scene_split", "generate_scene", "generate", "STAGES"]
 
 log = logging.getLogger(__name__)
+
+_PR_SET_PDEATHSIG = 1
+"""Linux prctl option: the signal a process gets when its parent dies"""
 
 STAGES = ("compose", "labels", "render", "nerf", "sixdof", "write")
 PREVIEW_VIEWS = 4
@@ -307,9 +312,9 @@ def _run_local(jobs: list[Job], workers: int) -> Iterator[dict]:
         for job in jobs:
             yield generate_scene(*job)
         return
-    # spawn, not fork: forked torch/numba thread pools can deadlock in the child. Workers ignore Ctrl-C: the
-    # parent takes it, cancels the scenes not started, and the ones running finish and are kept.
-    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_ignore_interrupts)
+    # spawn, not fork: forked torch/numba thread pools can deadlock in the child. On Ctrl-C or a kill the scenes
+    # not recorded in the index are dropped (a resume redoes them; every file is written atomically).
+    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init)
     try:
         for future in as_completed([pool.submit(generate_scene, *job) for job in jobs]):
             yield future.result()
@@ -317,8 +322,12 @@ def _run_local(jobs: list[Job], workers: int) -> Iterator[dict]:
         pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _ignore_interrupts() -> None:
+def _worker_init() -> None:
+    """Workers ignore Ctrl-C (the parent takes it) and, on Linux, die with the parent however it ends: otherwise
+    a killed run's workers went on with the scenes queued to them, writing files the index never records."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _run_ray(jobs: list[Job], address: str | None, threads: int) -> Iterator[dict]:
