@@ -38,6 +38,9 @@ class CloudConfig:
     nerf_views: int = 12
     """capture views, evenly spread over a pass, at which the NeRF's 0.9-transmittance depth is rendered for its
     cloud — 12, our choice (RGBGrasp renders its capture views; 12 of 52 cost about as much as 100 NeRF steps)"""
+    nerf_downscale: int = 2
+    """the NeRF's cloud views are rendered this many times smaller on each side — 2, our choice: a 160×90 view
+    costs about a second of marching on 2 cores, and at 3 mm voxels a quarter of its rays still fill the cloud"""
     normal_neighbours: int = 12
     """neighbours whose principal axes give a point's normal — 12, our choice (Open3D's hybrid search uses ~30
     within a radius; glass walls a few voxels thick need fewer)"""

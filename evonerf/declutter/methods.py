@@ -70,14 +70,24 @@ class NeRFPerception:
         return self.trainer.render_heightmap(self.spec.pixel_centres_world())
 
     def cloud(self, table) -> PointCloud:
-        """The NeRF's depth at `cloud.nerf_views` of this pass's views (their refined poses), fused."""
-        n = min(self.config.cloud.nerf_views, len(self.pass_frames))
+        """The NeRF's depth at `cloud.nerf_views` of this pass's views (their refined poses, `cloud.nerf_downscale`
+        times smaller), fused."""
+        c = self.config.cloud
+        if c.nerf_downscale < 1:
+            raise InputError(f"cloud.nerf_downscale must be at least 1, got {c.nerf_downscale}")
+        n = min(c.nerf_views, len(self.pass_frames))
         picks = np.linspace(0, len(self.pass_frames) - 1, n).round().astype(int) if n else []
+        scale = np.diag([1 / c.nerf_downscale, 1 / c.nerf_downscale, 1.0])
         cameras = [
-            Camera(c.K, self.trainer.refined_pose(i), c.width, c.height)
-            for i, c in (self.pass_frames[p] for p in picks)
+            Camera(
+                scale @ cam.K,
+                self.trainer.refined_pose(i),
+                cam.width // c.nerf_downscale,
+                cam.height // c.nerf_downscale,
+            )
+            for i, cam in (self.pass_frames[p] for p in picks)
         ]
-        return fuse_depths([self.trainer.render_depth(c) for c in cameras], cameras, self.config.cloud)
+        return fuse_depths([self.trainer.render_depth(camera) for camera in cameras], cameras, c)
 
     def after_grasp(self, grasp, success: bool, boxes: list[np.ndarray]) -> None:
         # the occupancy-masked reset: the boxes' cells are emptied and old frames stop training rays through them
