@@ -1,9 +1,9 @@
 """RGBGrasp's results table from decluttering runs: success rate (SR) and declutter rate (DR) per method and scene type.
 
-Reads each run folder's `metrics.json` and `config.yaml` (its `declutter.scene_type`), sums the records of runs of
-the same scene type (e.g. two seeds), and prints the table in RGBGrasp's form (Liu et al. 2023, Table I: SR =
-successful grasps / grasps attempted, DR = objects removed / objects on the tables) as Markdown, then one JSON
-line with the counts behind every cell.
+Reads each run folder's records and `config.yaml` (its `declutter.scene_type`), sums the runs of the same scene
+type (e.g. two seeds), and prints the table in RGBGrasp's form (Liu et al. 2023, after VGN: SR = successful grasps /
+grasps executed, DR = objects removed / objects on the tables; an attempt where the planner found no grasp is not a
+grasp, and is counted in the JSON as `no_grasp`) as Markdown, then one JSON line with the counts behind every cell.
 Usage: .venv/bin/python -m bench.declutter_table RUN [RUN ...]
 """
 
@@ -21,14 +21,16 @@ from evonerf.declutter.run import read_records
 
 
 def _counts(runs: list[Path]) -> dict:
-    cells: dict = defaultdict(lambda: {"successes": 0, "attempts": 0, "removed": 0, "objects": 0, "seeds": set()})
+    cells: dict = defaultdict(
+        lambda: {"successes": 0, "executed": 0, "no_grasp": 0, "removed": 0, "objects": 0, "seeds": set()}
+    )
     for run in runs:
         config = yaml.safe_load((run / "config.yaml").read_text())
         scene_type = config["declutter"]["scene_type"]
         grasps, rounds = read_records(run)
         for g in grasps:
             cell = cells[(g["method"], scene_type)]
-            cell["attempts"] += 1
+            cell["executed" if g["grasp"] is not None else "no_grasp"] += 1
             cell["successes"] += bool(g["success"])
         for r in rounds:
             cell = cells[(r["method"], scene_type)]
@@ -59,7 +61,7 @@ def main() -> None:
             c = cells.get((method, t))
             row += (
                 [
-                    f"{100 * c['successes'] / c['attempts']:.1f}" if c["attempts"] else "–",
+                    f"{100 * c['successes'] / c['executed']:.1f}" if c["executed"] else "–",
                     f"{100 * c['removed'] / c['objects']:.1f}",
                 ]
                 if c
