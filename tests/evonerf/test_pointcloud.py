@@ -76,3 +76,29 @@ def test_fusion_crops_the_workspace_and_checks_its_inputs(cube_scene):
     with pytest.raises(InputError, match="shape"):
         depth_points(np.zeros((3, 3)), camera)
     assert len(fuse_depths([np.full((120, 160), np.nan)], [camera], CloudConfig())) == 0
+
+
+def test_the_sensor_perception_fuses_its_views_into_a_cloud(cube_scene):
+    """`sixdof_rgbd` reads the sensor's cloud: an opaque cube reads true, at the believed poses."""
+    import dataclasses
+
+    import configs
+    from evonerf.config import Config
+    from evonerf.declutter.methods import RGBDPerception
+    from radnet.heightmap import HeightmapSpec
+
+    config = configs.resolve(Config, "cpu")
+    config.rgbd = dataclasses.replace(config.rgbd, opaque_kinds=("tumbler",), noise_coefficient_per_m=0.0)
+    perception = RGBDPerception(config, HeightmapSpec.from_config(config.heightmap), seed=0)
+
+    class Table:
+        def scene(self):
+            return cube_scene
+
+    perception.begin_pass()
+    assert len(perception.cloud(Table())) == 0
+    for camera in _cameras():
+        perception.observe(Table(), camera, camera.T_world_cam, seed=0)
+    cloud = perception.cloud(Table())
+    top = (np.abs(cloud.points[:, :2]) < HALF - 0.005).all(axis=1) & (cloud.points[:, 2] > 0.01)
+    assert top.sum() > 20 and np.allclose(cloud.points[top, 2], 2 * HALF, atol=1e-3)
