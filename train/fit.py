@@ -40,7 +40,7 @@ from train.dataset import read_index
 from train.module import RadNetModule
 from train.pictures import draw_grasps
 
-__all__ = ["fit", "evaluate", "Throughput"]
+__all__ = ["fit", "evaluate", "Throughput", "checkpoint_callbacks", "accelerator"]
 
 log = logging.getLogger(__name__)
 
@@ -98,19 +98,11 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     tc = config.train
     module = RadNetModule(config.radnet, tc, seed=config.seed, predict_config=config.predict)
     datamodule = RadNetDataModule(data, tc, module.net.bins, module.net.multiple_px, seed=config.seed)
-    checkpoints = ModelCheckpoint(  # always best.ckpt, found by name: a moved run folder keeps the old path
-        dirpath=out / "checkpoints",
-        filename="best",
-        monitor="val/top1_quality",
-        mode="max",
-        enable_version_counter=False,
-    )
-    # Lightning's save_last writes only when `best` does; this one overwrites last.ckpt every epoch.
-    last = ModelCheckpoint(dirpath=out / "checkpoints", filename="last", save_top_k=1, enable_version_counter=False)
+    checkpoints, last = checkpoint_callbacks(out)
     throughput = Throughput()
     trainer = L.Trainer(
         max_epochs=tc.epochs,
-        accelerator=_accelerator(config),
+        accelerator=accelerator(config),
         devices=int(tc.devices) if tc.devices.isdigit() else tc.devices,
         strategy=tc.strategy,
         precision=tc.precision,
@@ -152,6 +144,17 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     return result
 
 
+def checkpoint_callbacks(out: Path) -> tuple[ModelCheckpoint, ModelCheckpoint]:
+    """`checkpoints/best.ckpt` (highest `val/top1_quality`) and `checkpoints/last.ckpt` (every epoch) of a run.
+
+    Always those names, found by name: a moved run folder keeps the old path in Lightning's callback state, and
+    Lightning's own save_last writes only when `best` does.
+    """
+    kwargs = dict(dirpath=out / "checkpoints", enable_version_counter=False)
+    best = ModelCheckpoint(filename="best", monitor="val/top1_quality", mode="max", **kwargs)
+    return best, ModelCheckpoint(filename="last", save_top_k=1, **kwargs)
+
+
 def _resumable(last: Path, net_config) -> str | None:
     """`last` if a killed run of this architecture left it (training goes on from its epoch), else None."""
     if not last.is_file():
@@ -163,14 +166,15 @@ def _resumable(last: Path, net_config) -> str | None:
     return str(last)
 
 
-def _accelerator(config) -> str:
+def accelerator(config) -> str:
+    """Lightning's accelerator for the config's torch device."""
     return "gpu" if str(config.device).startswith("cuda") else "cpu"
 
 
 def _validator(config) -> L.Trainer:
     """A trainer that validates in float32 on one device: the figures reported are those of inference."""
     return L.Trainer(
-        accelerator=_accelerator(config), devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
+        accelerator=accelerator(config), devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False
     )
 
 

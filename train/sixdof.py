@@ -19,7 +19,6 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
 from torch.utils.data import DataLoader, Dataset, RandomSampler
 
@@ -28,6 +27,7 @@ from configs import InputError
 from sixdof.network import SixDofNet, checkpoint_payload, save
 from train.calibration import draw_reliability, expected_calibration_error
 from train.dataset import read_index
+from train.fit import accelerator, checkpoint_callbacks
 
 __all__ = ["CandidateSet", "SixDofModule", "validation_metrics", "fit", "evaluate"]
 
@@ -169,17 +169,10 @@ def fit(config, data: str | Path, out: str | Path, progress: bool = True) -> dic
         ),
         DataLoader(val_set, 1024, num_workers=tc.num_workers),
     )
-    checkpoints = ModelCheckpoint(
-        dirpath=out / "checkpoints",
-        filename="best",
-        monitor="val/top1_quality",
-        mode="max",
-        enable_version_counter=False,
-    )
-    last = ModelCheckpoint(dirpath=out / "checkpoints", filename="last", save_top_k=1, enable_version_counter=False)
+    checkpoints, last = checkpoint_callbacks(out)
     trainer = L.Trainer(
         max_epochs=c.epochs,
-        accelerator="gpu" if str(config.device).startswith("cuda") else "cpu",
+        accelerator=accelerator(config),
         devices=int(tc.devices) if tc.devices.isdigit() else tc.devices,
         strategy=tc.strategy,
         precision=tc.precision,
