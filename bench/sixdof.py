@@ -58,8 +58,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--hidden", default="32,64,128", help="comma-separated per-point widths to compare")
-    parser.add_argument("--points", type=int, default=128, help="context points of the alternative")
+    parser.add_argument("--hidden", default="64,128,256", help="comma-separated per-point widths to compare")
+    parser.add_argument("--points", type=int, default=256, help="context points of the alternative")
     args = parser.parse_args()
     config = configs.resolve(Config, args.preset)
     t = config.trajectory

@@ -39,7 +39,8 @@ class SixDofConfig:
     uses 500–1000 on a GPU); a dataset may store more, training draws this many of them afresh every time"""
     hidden: tuple[int, ...] = (32, 64, 128)
     """widths of the shared per-point layers before the max-pool — our choice (PointNet's 64-128-1024; at
-    64-128-256 and 256 points a 2-core step trains 4× slower, `python -m bench.sixdof`)"""
+    64-128-256 and 256 points a 2-core step trains 10× slower: 297 against 3022 candidates/s, `python -m
+    bench.sixdof`)"""
     head: int = 64
     """width of the scoring layer after the max-pool — our choice"""
     min_confidence: float = 0.5
