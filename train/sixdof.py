@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,15 +36,20 @@ ARRAYS = ("sixdof_context", "sixdof_widths", "sixdof_quality")
 
 
 class CandidateSet(Dataset):
-    """Every labelled candidate of a dataset split, in memory (float16 points); `augment` flips jaws at random."""
+    """Every labelled candidate of a split of one or more datasets, in memory (float16 points).
 
-    def __init__(self, root: str | Path, split: str, augment: bool, n_points: int, seed: int = 0):
+    `augment` turns candidates by a half-turn about the approach at random. Datasets of different capture
+    trajectories (the full hemisphere, RGBGrasp's arc) train one scorer for both kinds of cloud.
+    """
+
+    def __init__(self, roots: Sequence[str | Path], split: str, augment: bool, n_points: int, seed: int = 0):
         context, widths, quality, scenes = [], [], [], []
-        for number, entry in enumerate(read_index(root, split)):
-            with np.load(Path(root) / entry.file) as data:
+        entries = [(Path(root), entry) for root in roots for entry in read_index(root, split)]
+        for number, (root, entry) in enumerate(entries):
+            with np.load(root / entry.file) as data:
                 if any(name not in data for name in ARRAYS):
                     raise InputError(
-                        f"{Path(root) / entry.file} has no 6-DoF candidates; generate with --dataset.sixdof true"
+                        f"{root / entry.file} has no 6-DoF candidates; generate with --dataset.sixdof true"
                     )
                 context.append(data["sixdof_context"])
                 widths.append(data["sixdof_widths"])
@@ -54,10 +60,10 @@ class CandidateSet(Dataset):
         self.quality = torch.from_numpy(np.concatenate(quality).astype(np.float32))
         self.scenes = np.concatenate(scenes)
         if not len(self.quality):
-            raise InputError(f"dataset {root} has no 6-DoF candidates in split '{split}'")
+            raise InputError(f"{', '.join(map(str, roots))}: no 6-DoF candidates in split '{split}'")
         if self.context.shape[1] < n_points:
             raise InputError(
-                f"dataset {root} stores {self.context.shape[1]} context points a candidate; the net reads {n_points}"
+                f"the datasets store {self.context.shape[1]} context points a candidate; the net reads {n_points}"
             )
         self.augment, self.n_points = augment, n_points
         self.generator = torch.Generator().manual_seed(seed)
@@ -143,8 +149,11 @@ def validation_metrics(logits: np.ndarray, quality: np.ndarray, scenes: np.ndarr
     }
 
 
-def fit(config, data: str | Path, out: str | Path, progress: bool = True) -> dict[str, Any]:
-    """Train the 6-DoF scorer on `data` into run folder `out`; resumes from `checkpoints/last.ckpt` if present."""
+def fit(config, data: Sequence[str | Path], out: str | Path, progress: bool = True) -> dict[str, Any]:
+    """Train the 6-DoF scorer on dataset folders `data` into run folder `out`; resumes from `checkpoints/last.ckpt`.
+
+    Validation is on `train.val_data` if set, else on every folder's `train.val_split`.
+    """
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     c, tc = config.sixdof, config.train
@@ -152,7 +161,9 @@ def fit(config, data: str | Path, out: str | Path, progress: bool = True) -> dic
         raise InputError("sixdof.epochs and sixdof.batch_size must be at least 1")
     L.seed_everything(config.seed, workers=True, verbose=False)
     train_set = CandidateSet(data, tc.train_split, augment=True, n_points=c.n_context_points, seed=config.seed)
-    val_set = CandidateSet(tc.val_data or data, tc.val_split, augment=False, n_points=c.n_context_points)
+    val_set = CandidateSet(
+        [tc.val_data] if tc.val_data else data, tc.val_split, augment=False, n_points=c.n_context_points
+    )
     module = SixDofModule(c, tc)
     module.val_scenes = val_set.scenes
     loaders = (
@@ -199,6 +210,7 @@ def fit(config, data: str | Path, out: str | Path, progress: bool = True) -> dic
     save(module.net.cpu(), out / "checkpoints" / "sixdof.ckpt")
     result = {
         "model": "sixdof",
+        "data": [str(root) for root in data],
         "best_checkpoint": str(best.relative_to(out)),
         "checkpoint": "checkpoints/sixdof.ckpt",
         "epochs": trainer.current_epoch,
@@ -227,8 +239,8 @@ def _validate(module: SixDofModule, loader: DataLoader, tc, out: Path) -> dict[s
     return val
 
 
-def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) -> dict[str, Any]:
-    """The validation metrics of a 6-DoF checkpoint on `data`'s `train.val_split`, into `out/metrics.json`."""
+def evaluate(config, checkpoint: str | Path, data: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
+    """The validation metrics of a 6-DoF checkpoint on the `train.val_split` of folders `data`, into `out`."""
     from sixdof.network import load
 
     out = Path(out)
@@ -241,5 +253,6 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
     val = _validate(module, DataLoader(val_set, 1024), config.train, out)
     result = {"model": "sixdof", "checkpoint": str(checkpoint), "val_candidates": len(val_set), "val": val}
     result["val_scenes"] = int(len(np.unique(val_set.scenes)))
+    result["data"] = [str(root) for root in data]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result

@@ -1,4 +1,7 @@
-"""`evonerf train --data DATASET --out RUN`: fit Rad-Net on a dataset folder with Lightning.
+"""`evonerf train --data DATASET --out RUN`: fit Rad-Net (or, `--model sixdof`, the 6-DoF scorer) with Lightning.
+
+The 6-DoF scorer trains on one or more dataset folders (`--data A B`): clouds of different capture
+trajectories in one scorer. Rad-Net reads one folder.
 
 Config layering: dataclass defaults, then `--preset` (cpu|paper: sizes the network), then the training
 preset `configs/radnet.yaml` (Evo-NeRF C.3), then `--config FILE`, then `--section.field` options.
@@ -11,6 +14,7 @@ import json
 from pathlib import Path
 
 import configs
+from configs import InputError
 from evonerf.config import Config
 
 COMMAND = ("train",)
@@ -23,7 +27,13 @@ PRESET_LAYERS = ("radnet",)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", type=Path, required=True, help="Rad-Net dataset folder (dataset.yaml, index.jsonl)")
+    parser.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="dataset folder (dataset.yaml, index.jsonl); --model sixdof takes several and trains on their union",
+    )
     parser.add_argument("--out", type=Path, required=True, help="run folder for checkpoints, logs, metrics, pictures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -52,10 +62,13 @@ def run(args: argparse.Namespace, config: Config) -> None:
             result = sixdof.fit(config, args.data, args.out, progress=not args.no_progress)
         print(json.dumps({k: result.get(k) for k in ("checkpoint", "val_scenes", "val_candidates", "val")}))
         return
+    if len(args.data) > 1:
+        raise InputError("Rad-Net trains on one dataset folder; several --data folders are for --model sixdof")
+    data = args.data[0]
     from train.fit import evaluate, fit
 
     if args.evaluate is not None:
-        result = evaluate(config, args.evaluate, args.data, args.out)
+        result = evaluate(config, args.evaluate, data, args.out)
         print(
             json.dumps(
                 {
@@ -65,7 +78,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
             )
         )
         return
-    result = fit(config, args.data, args.out, preset=str(args.preset), progress=not args.no_progress)
+    result = fit(config, data, args.out, preset=str(args.preset), progress=not args.no_progress)
     val = result["val"]
     print(
         json.dumps(

@@ -90,4 +90,18 @@ def test_a_dataset_without_candidates_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="--dataset.sixdof true"):
         from train.sixdof import CandidateSet
 
-        CandidateSet(root, "train", augment=False, n_points=32)
+        CandidateSet([root], "train", augment=False, n_points=32)
+
+
+def test_several_folders_train_on_their_union_with_each_scene_its_own(dataset):
+    from train.sixdof import CandidateSet
+
+    one = CandidateSet([dataset], "train", augment=False, n_points=32)
+    two = CandidateSet([dataset, dataset], "train", augment=False, n_points=32)
+    assert len(two) == 2 * len(one)
+    assert len(np.unique(two.scenes)) == 2 * len(np.unique(one.scenes))  # top-1 is per scene, not per folder
+
+
+def test_radnet_refuses_several_folders(dataset, tmp_path, capsys):
+    assert main(["train", "--data", str(dataset), str(dataset), "--out", str(tmp_path / "r"), "--no-progress"]) != 0
+    assert "one dataset folder" in capsys.readouterr().err
