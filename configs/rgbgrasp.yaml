@@ -3,3 +3,5 @@
 trajectory:
   kind: rgbgrasp
   arc_views: 8
+declutter:
+  min_pass_steps: 1200    # RGBGrasp §3: about 1200 NeRF steps a scene; the arc's 8 frames alone give 152

@@ -55,7 +55,8 @@ class CandidateSet(Dataset):
                 widths.append(data["sixdof_widths"])
                 quality.append(data["sixdof_quality"])
                 scenes.append(np.full(len(data["sixdof_quality"]), number))
-        self.context = torch.from_numpy(np.concatenate(context).astype(np.float16))
+        stored = min((c.shape[1] for c in context), default=0)  # each file's points are a random draw: so is a prefix
+        self.context = torch.from_numpy(np.concatenate([c[:, :stored] for c in context]).astype(np.float16))
         self.widths = torch.from_numpy(np.concatenate(widths).astype(np.float32))
         self.quality = torch.from_numpy(np.concatenate(quality).astype(np.float32))
         self.scenes = np.concatenate(scenes)

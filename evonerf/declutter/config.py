@@ -59,6 +59,10 @@ class DeclutterConfig:
     """simulated seconds one NeRF step takes; between frames the NeRF trains frame_interval_s / this steps —
     0.026 s: 1000 steps over the 52-view trajectory, what the robot trains in real time (Evo-NeRF B). The clock
     stands for a GPU in every preset; a cpu-preset step takes about 0.053 s on 2 cores (`python -m bench.depth`)"""
+    min_pass_steps: int = 0
+    """after its last frame a pass trains the NeRF until it has taken at least this many steps, then plans — 0:
+    Evo-NeRF plans when capture ends (its 1000 steps come with the 52 views); RGBGrasp trains about 1200 steps a
+    scene (Liu et al. 2023, §3), which its 8-view arc's clock alone (152) does not give: configs/rgbgrasp.yaml"""
     early_stop_confidence: float = 0.7
     """capture stops once Rad-Net's best grasp on the 0.9-transmittance heightmap is at least this confident
     (calibrated: the chance its label holds) — 0.7, chosen on 300 held-out ground-truth scenes

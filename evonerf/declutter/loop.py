@@ -198,6 +198,7 @@ def run_round(
                 if capture == "early" and confident:
                     break
             start = time.perf_counter()
+            perception.train(max(0, c.min_pass_steps - (perception.steps - steps_before)))
             heightmap = perception.heightmap(table)
             if method.reads == "cloud":
                 grasps, _ = method.planner.plan(perception.cloud(table))

@@ -129,6 +129,15 @@ def test_same_seed_gives_the_same_records(tmp_path, net):
     assert all(1 <= r["frames_captured"] <= 4 for r in scratch)
 
 
+def test_a_short_capture_trains_up_to_min_pass_steps_before_planning(net):
+    config = _config(min_pass_steps=20, n_objects=1)  # 4 frames give 8 steps on the clock
+    grasps, _ = run_round(config, net, "scratch", "full", 0)
+    assert [g["nerf_steps"] for g in grasps] == [20] * len(grasps)
+    config = _config(min_pass_steps=5, n_objects=1)  # fewer than the clock gives: the clock's
+    grasps, _ = run_round(config, net, "scratch", "full", 0)
+    assert [g["nerf_steps"] for g in grasps] == [4 * steps_per_frame(config)] * len(grasps)
+
+
 def test_a_killed_run_resumes_and_a_changed_config_is_refused(tmp_path, net):
     config = _config(methods=("oracle", "rgbd"), captures=("full",), n_objects=1)
     run_declutter(config, net, tmp_path, progress=False)
