@@ -1,6 +1,7 @@
 """The 6-DoF dataset stage and `evonerf train --model sixdof`: labelled candidates in, a scorer that ranks out."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -100,6 +101,24 @@ def test_several_folders_train_on_their_union_with_each_scene_its_own(dataset):
     two = CandidateSet([dataset, dataset], "train", augment=False, n_points=32)
     assert len(two) == 2 * len(one)
     assert len(np.unique(two.scenes)) == 2 * len(np.unique(one.scenes))  # top-1 is per scene, not per folder
+
+
+def test_folders_storing_fewer_context_points_train_on_the_common_prefix(dataset, tmp_path):
+    from train.sixdof import CandidateSet
+
+    fewer = tmp_path / "fewer"
+    shutil.copytree(dataset, fewer)
+    for entry in fmt.latest_index(fewer).values():
+        with np.load(fewer / entry["file"]) as data:
+            arrays = {k: data[k] for k in data.files}
+        arrays["sixdof_context"] = arrays["sixdof_context"][:, :24]
+        np.savez(fewer / entry["file"], **arrays)
+    both = CandidateSet([dataset, fewer], "train", augment=False, n_points=24)
+    one = CandidateSet([dataset], "train", augment=False, n_points=32)
+    assert both.context.shape[1] == 24
+    np.testing.assert_array_equal(both.context[: len(one)], one.context[:, :24])
+    with pytest.raises(InputError, match="store 24 context points"):
+        CandidateSet([dataset, fewer], "train", augment=False, n_points=32)
 
 
 def test_radnet_refuses_several_folders(dataset, tmp_path, capsys):
