@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -38,6 +39,9 @@ class CloudConfig:
     nerf_views: int = 12
     """capture views, evenly spread over a pass, at which the NeRF's 0.9-transmittance depth is rendered for its
     cloud — 12, our choice (RGBGrasp renders its capture views; 12 of 52 cost about as much as 100 NeRF steps)"""
+    nerf_depth: Literal["transmittance", "expected"] = "transmittance"
+    """which NeRF depth the cloud is made of: where transmittance first falls below 0.9 (Evo-NeRF C.1, our
+    default: the depth the planner reads everywhere else) or the weight-averaged depth (RGBGrasp's choice)"""
     nerf_downscale: int = 2
     """the NeRF's cloud views are rendered this many times smaller on each side — 2, our choice: a 160×90 view
     costs about a second of marching on 2 cores, and at 3 mm voxels a quarter of its rays still fill the cloud"""

@@ -70,8 +70,8 @@ class NeRFPerception:
         return self.trainer.render_heightmap(self.spec.pixel_centres_world())
 
     def cloud(self, table) -> PointCloud:
-        """The NeRF's depth at `cloud.nerf_views` of this pass's views (their refined poses, `cloud.nerf_downscale`
-        times smaller), fused."""
+        """The NeRF's depth (`cloud.nerf_depth`) at `cloud.nerf_views` of this pass's views (their refined poses,
+        `cloud.nerf_downscale` times smaller), fused."""
         c = self.config.cloud
         if c.nerf_downscale < 1:
             raise InputError(f"cloud.nerf_downscale must be at least 1, got {c.nerf_downscale}")
@@ -87,7 +87,7 @@ class NeRFPerception:
             )
             for i, cam in (self.pass_frames[p] for p in picks)
         ]
-        return fuse_depths([self.trainer.render_depth(camera) for camera in cameras], cameras, c)
+        return fuse_depths([self.trainer.render_depth(camera, rule=c.nerf_depth) for camera in cameras], cameras, c)
 
     def after_grasp(self, grasp, success: bool, boxes: list[np.ndarray]) -> None:
         # the occupancy-masked reset: the boxes' cells are emptied and old frames stop training rays through them

@@ -451,13 +451,15 @@ class NeRFTrainer:
         boundaries: torch.Tensor | None = None,
         table_z_m: float = 0.0,
     ) -> dict[str, torch.Tensor]:
-        """Colour, opacity and transmittance-threshold depth of rays (R, 3), marching in stages.
+        """Colour, opacity and depth of rays (R, 3), marching in stages.
 
         Density more than `depth_max_height_m` above `table_z_m` is ignored for depth (Evo-NeRF C.1);
         a ray stops once its colour transmittance is below `early_stop_transmittance` and its depth is found.
 
         Returns:
-            rgb (R, 3), opacity (R,), distance (R,) along the ray (NaN where never opaque enough).
+            rgb (R, 3), opacity (R,), distance (R,) along the ray where transmittance first falls below
+            `depth_transmittance` (NaN where it never does), expected_distance (R,): the weight-averaged sample
+            distance (RGBGrasp's expected depth), NaN where `distance` is.
         """
         cfg = self.config
         boundaries = self.render_boundaries if boundaries is None else boundaries
@@ -465,6 +467,8 @@ class NeRFTrainer:
         rgb = torch.zeros(n_all, 3, device=self.device)
         opacity = torch.zeros(n_all, device=self.device)
         distance = torch.full((n_all,), math.nan, device=self.device)
+        weighted_t = torch.zeros(n_all, device=self.device)  # Σ w t and Σ w of the samples depth counts
+        depth_weight = torch.zeros(n_all, device=self.device)
         n_steps = boundaries.numel() - 1
         for c0 in range(0, n_all, cfg.render_chunk_rays):
             alive = torch.arange(c0, min(c0 + cfg.render_chunk_rays, n_all), device=self.device)
@@ -488,6 +492,11 @@ class NeRFTrainer:
                     t_rgb = t_rgb * torch.exp(-tau)
                     low = points[:, 2] <= table_z_m + cfg.depth_max_height_m
                     sig_d = torch.where(low, sigmas, torch.zeros_like(sigmas))
+                    trans_d, alpha_d = transmittance_and_alpha(t_starts, t_ends, sig_d, idx, n, t_depth)
+                    w_d = trans_d * alpha_d
+                    depth_weight.index_add_(0, alive, accumulate_along_rays(w_d, idx, n)[:, 0])
+                    t_mid = (0.5 * (t_starts + t_ends))[:, None]
+                    weighted_t.index_add_(0, alive, accumulate_along_rays(w_d, idx, n, t_mid)[:, 0])
                     dist = depth_at_transmittance(t_starts, t_ends, sig_d, idx, n, cfg.depth_transmittance, t_depth)
                     found = ~torch.isnan(dist) & torch.isnan(distance[alive])
                     distance[alive[found]] = dist[found]
@@ -499,7 +508,8 @@ class NeRFTrainer:
                     break
         if cfg.background == "learned":  # what the ray sees past the box, as in training
             rgb = rgb + (1.0 - opacity)[:, None] * self.field.background(dirs)
-        return {"rgb": rgb, "opacity": opacity, "distance": distance}
+        expected = torch.where(torch.isnan(distance), distance, weighted_t / depth_weight.clamp_min(1e-12))
+        return {"rgb": rgb, "opacity": opacity, "distance": distance, "expected_distance": expected}
 
     def _camera_rays(self, camera: Camera) -> tuple[torch.Tensor, torch.Tensor]:
         o, d = camera.pixel_rays()
@@ -625,20 +635,28 @@ class NeRFTrainer:
         self.train_seconds = float(state["train_seconds"])
 
     def render(self, camera: Camera, table_z_m: float = 0.0) -> dict[str, np.ndarray]:
-        """Render a pinhole view: rgb (H, W, 3), opacity (H, W), depth (H, W) z-depth metres (NaN = none)."""
+        """Render a pinhole view: rgb (H, W, 3), opacity (H, W), and z-depths (H, W) in metres (NaN = none):
+        `depth` where transmittance first falls below 0.9, `expected_depth` the weight-averaged one."""
         o, d = self._camera_rays(camera)
         out = self.render_rays(o, d, table_z_m=table_z_m)
         shape = (camera.height, camera.width)
-        distance = out["distance"].cpu().numpy().reshape(shape)
+        distance, expected = (out[key].cpu().numpy().reshape(shape) for key in ("distance", "expected_distance"))
         return {
             "rgb": out["rgb"].cpu().numpy().reshape(*shape, 3),
             "opacity": out["opacity"].cpu().numpy().reshape(shape),
             "depth": camera.z_depth_of_ray_distance(distance).astype(np.float32),
+            "expected_depth": camera.z_depth_of_ray_distance(expected).astype(np.float32),
         }
 
-    def render_depth(self, camera: Camera, table_z_m: float = 0.0) -> np.ndarray:
-        """(H, W) float32 z-depth in metres where transmittance first falls below 0.9; NaN where it never does."""
-        return self.render(camera, table_z_m)["depth"]
+    def render_depth(self, camera: Camera, table_z_m: float = 0.0, rule: str = "transmittance") -> np.ndarray:
+        """(H, W) float32 z-depth in metres, NaN where transmittance never falls below 0.9.
+
+        `rule` "transmittance": where it first falls below 0.9 (Evo-NeRF C.1); "expected": the weight-averaged
+        sample depth (RGBGrasp).
+        """
+        if rule not in ("transmittance", "expected"):
+            raise InputError(f"depth rule must be 'transmittance' or 'expected', got {rule!r}")
+        return self.render(camera, table_z_m)["depth" if rule == "transmittance" else "expected_depth"]
 
     def render_heightmap(self, grid_xy: tuple[np.ndarray, np.ndarray], table_z_m: float = 0.0) -> np.ndarray:
         """Orthographic top-down heightmap (H, W) float32: height above the table, metres; NaN = no surface.

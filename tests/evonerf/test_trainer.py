@@ -7,6 +7,8 @@ import pytest
 import torch
 from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
 
+from configs import InputError
+from evonerf.camera import Camera, look_at
 from evonerf.nerf.trainer import NeRFTrainer, so3_exp
 from radnet.heightmap import HeightmapSpec
 
@@ -49,6 +51,25 @@ def test_depth_follows_the_surface(fitted):
     finally:
         trainer.config = SMALL
     assert np.nanmedian(err) < 0.2
+
+
+def test_both_depth_rules_on_an_analytic_slab():
+    """A half-space of constant density σ under z = top seen straight down: the ray's transmittance is exp(−σ s)
+    past the top, so it falls below 0.9 at s = ln(1/0.9)/σ and the weight-averaged distance is 1/σ."""
+    sigma, top, eye = 40.0, 0.06, 0.4
+    trainer = NeRFTrainer(SMALL, seed=0)
+    trainer.field.forward = lambda points, sh: (
+        torch.where((points[:, 2] < top) & (points[:, 2] > -0.2), sigma, 0.0),
+        torch.full((len(points), 3), 0.5),
+    )
+    trainer.grid.occupied[:] = True  # no frames: every cell may hold density
+    camera = Camera(np.array([[40.0, 0, 16], [0, 40.0, 9], [0, 0, 1]]), look_at([0, 0, eye], [0, 0, 0]), 32, 18)
+    transmittance, expected = trainer.render_depth(camera), trainer.render_depth(camera, rule="expected")
+    assert np.isfinite(transmittance).all() and np.isfinite(expected).all()
+    np.testing.assert_allclose(np.median(transmittance), eye - top + np.log(1 / 0.9) / sigma, atol=5e-4)
+    np.testing.assert_allclose(np.median(expected), eye - top + 1 / sigma, atol=2e-3)
+    with pytest.raises(InputError, match="'transmittance' or 'expected'"):
+        trainer.render_depth(camera, rule="median")
 
 
 def test_heightmap_is_top_down_height_above_the_table(fitted):
