@@ -14,6 +14,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -648,7 +649,9 @@ class NeRFTrainer:
             "expected_depth": camera.z_depth_of_ray_distance(expected).astype(np.float32),
         }
 
-    def render_depth(self, camera: Camera, table_z_m: float = 0.0, rule: str = "transmittance") -> np.ndarray:
+    def render_depth(
+        self, camera: Camera, table_z_m: float = 0.0, rule: Literal["transmittance", "expected"] = "transmittance"
+    ) -> np.ndarray:
         """(H, W) float32 z-depth in metres, NaN where transmittance never falls below 0.9.
 
         `rule` "transmittance": where it first falls below 0.9 (Evo-NeRF C.1); "expected": the weight-averaged
