@@ -51,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, config: Config) -> None:
+    if args.model == "radnet" and len(args.data) > 1:
+        raise InputError("Rad-Net trains on one dataset folder; several --data folders are for --model sixdof")
     args.out.mkdir(parents=True, exist_ok=True)
     configs.save_yaml(config, args.out / "config.yaml")
     if args.model == "sixdof":
@@ -62,8 +64,6 @@ def run(args: argparse.Namespace, config: Config) -> None:
             result = sixdof.fit(config, args.data, args.out, progress=not args.no_progress)
         print(json.dumps({k: result.get(k) for k in ("checkpoint", "val_scenes", "val_candidates", "val")}))
         return
-    if len(args.data) > 1:
-        raise InputError("Rad-Net trains on one dataset folder; several --data folders are for --model sixdof")
     data = args.data[0]
     from train.fit import evaluate, fit
 

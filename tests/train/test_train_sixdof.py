@@ -124,3 +124,4 @@ def test_folders_storing_fewer_context_points_train_on_the_common_prefix(dataset
 def test_radnet_refuses_several_folders(dataset, tmp_path, capsys):
     assert main(["train", "--data", str(dataset), str(dataset), "--out", str(tmp_path / "r"), "--no-progress"]) != 0
     assert "one dataset folder" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "config.yaml").exists()  # refused before the run starts
