@@ -15,11 +15,10 @@ import json
 from collections import Counter, defaultdict
 
 import numpy as np
-import trimesh
 
 import configs
 from datasets.gripper import Gripper
-from datasets.scene import compose_scene, fcl_object
+from datasets.scene import compose_scene
 from datasets.trajectory import capture_poses, intrinsics
 from evonerf.camera import Camera
 from evonerf.config import Config
@@ -32,11 +31,7 @@ from sixdof.labels import label_candidates
 
 def _touching(scene, candidates, config) -> np.ndarray:
     hand = Gripper(config.grasps.gripper)
-    bounds = []
-    for o in scene.objects:
-        corners = trimesh.bounds.corners(o.mesh.bounds) @ o.T_world_obj[:3, :3].T + o.T_world_obj[:3, 3]
-        bounds.append(np.stack([corners.min(0), corners.max(0)]))
-    obstacles = [fcl_object(o.mesh, o.T_world_obj) for o in scene.objects]
+    obstacles, bounds = scene.obstacles()
     opening = hand.opening(candidates.widths)
     return hand.collides(
         candidates.T_world_grasp, opening, obstacles, bounds, config.grasps.gripper.approach_distance_m

@@ -21,7 +21,7 @@ from configs import InputError
 from datasets.grasps import GraspBatch, GraspConfig, check_mesh, sample_antipodal, sample_top_down
 from datasets.gripper import Gripper
 from datasets.quality import object_mass, robust_wrench_resistance_batch
-from datasets.scene import Scene, fcl_object, stable_poses
+from datasets.scene import Scene, stable_poses
 from radnet.heightmap import HeightmapSpec, wrap_angle
 
 __all__ = [
@@ -184,11 +184,7 @@ def scene_grasps(
         raise InputError(f"scene has {len(scene.objects)} objects but {len(object_labels)} object labels were given")
     gripper = Gripper(config.gripper)
     approach_m = config.gripper.approach_distance_m
-    world_fcl, world_bounds = [], []
-    for obj in scene.objects:
-        world_fcl.append(fcl_object(obj.mesh, obj.T_world_obj))
-        corners = trimesh.bounds.corners(obj.mesh.bounds) @ obj.T_world_obj[:3, :3].T + obj.T_world_obj[:3, 3]
-        world_bounds.append(np.stack([corners.min(0), corners.max(0)]))
+    world_fcl, world_bounds = scene.obstacles()
     kept: list[GraspBatch] = []
     qualities, ids = [], []
     for i, (obj, labels) in enumerate(zip(scene.objects, object_labels, strict=True)):

@@ -83,6 +83,14 @@ class Scene:
     def world_meshes(self) -> list[trimesh.Trimesh]:
         return [o.world_mesh() for o in self.objects]
 
+    def obstacles(self) -> tuple[list[fcl.CollisionObject], list[np.ndarray]]:
+        """Each object's fcl collision object and world axis-aligned box (2, 3) — what `Gripper.collides` checks."""
+        bounds = []
+        for o in self.objects:
+            corners = trimesh.bounds.corners(o.mesh.bounds) @ o.T_world_obj[:3, :3].T + o.T_world_obj[:3, 3]
+            bounds.append(np.stack([corners.min(0), corners.max(0)]))
+        return [fcl_object(o.mesh, o.T_world_obj) for o in self.objects], bounds
+
     def save(self, folder: Path, extra: dict | None = None) -> None:
         """Write `scene.json` (objects, poses and any `extra` fields) and `meshes/<id>_<kind>.ply` (object frame)."""
         folder = Path(folder)

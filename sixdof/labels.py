@@ -10,12 +10,11 @@ quality. A candidate whose open hand, at the grasp or on its approach, touches a
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 from datasets.grasps import GraspBatch, GraspConfig
 from datasets.gripper import Gripper
 from datasets.quality import robust_wrench_resistance_batch
-from datasets.scene import Scene, fcl_object
+from datasets.scene import Scene
 from sixdof.candidates import Candidates
 
 __all__ = ["label_candidates"]
@@ -42,11 +41,7 @@ def label_candidates(
     T = candidates.T_world_grasp
     hand = Gripper(config.gripper)
     opening = hand.opening(candidates.widths)
-    obstacles = [fcl_object(o.mesh, o.T_world_obj) for o in scene.objects]
-    bounds = []
-    for o in scene.objects:
-        corners = trimesh.bounds.corners(o.mesh.bounds) @ o.T_world_obj[:3, :3].T + o.T_world_obj[:3, 3]
-        bounds.append(np.stack([corners.min(0), corners.max(0)]))
+    obstacles, bounds = scene.obstacles()
     free = ~hand.below_table(T, opening, config.gripper.approach_distance_m)
     free &= ~hand.collides(T, opening, obstacles, bounds, config.gripper.approach_distance_m)
     reach = config.gripper.max_width_m / 2
