@@ -451,6 +451,7 @@ class NeRFTrainer:
         dirs: torch.Tensor,
         boundaries: torch.Tensor | None = None,
         table_z_m: float = 0.0,
+        expected: bool = False,
     ) -> dict[str, torch.Tensor]:
         """Colour, opacity and depth of rays (R, 3), marching in stages.
 
@@ -459,8 +460,8 @@ class NeRFTrainer:
 
         Returns:
             rgb (R, 3), opacity (R,), distance (R,) along the ray where transmittance first falls below
-            `depth_transmittance` (NaN where it never does), expected_distance (R,): the weight-averaged sample
-            distance (RGBGrasp's expected depth), NaN where `distance` is.
+            `depth_transmittance` (NaN where it never does); with `expected`, also expected_distance (R,): the
+            weight-averaged sample distance (RGBGrasp's expected depth), NaN where `distance` is.
         """
         cfg = self.config
         boundaries = self.render_boundaries if boundaries is None else boundaries
@@ -493,11 +494,12 @@ class NeRFTrainer:
                     t_rgb = t_rgb * torch.exp(-tau)
                     low = points[:, 2] <= table_z_m + cfg.depth_max_height_m
                     sig_d = torch.where(low, sigmas, torch.zeros_like(sigmas))
-                    trans_d, alpha_d = transmittance_and_alpha(t_starts, t_ends, sig_d, idx, n, t_depth)
-                    w_d = trans_d * alpha_d
-                    depth_weight.index_add_(0, alive, accumulate_along_rays(w_d, idx, n)[:, 0])
-                    t_mid = (0.5 * (t_starts + t_ends))[:, None]
-                    weighted_t.index_add_(0, alive, accumulate_along_rays(w_d, idx, n, t_mid)[:, 0])
+                    if expected:
+                        trans_d, alpha_d = transmittance_and_alpha(t_starts, t_ends, sig_d, idx, n, t_depth)
+                        w_d = trans_d * alpha_d
+                        depth_weight.index_add_(0, alive, accumulate_along_rays(w_d, idx, n)[:, 0])
+                        t_mid = (0.5 * (t_starts + t_ends))[:, None]
+                        weighted_t.index_add_(0, alive, accumulate_along_rays(w_d, idx, n, t_mid)[:, 0])
                     dist = depth_at_transmittance(t_starts, t_ends, sig_d, idx, n, cfg.depth_transmittance, t_depth)
                     found = ~torch.isnan(dist) & torch.isnan(distance[alive])
                     distance[alive[found]] = dist[found]
@@ -509,8 +511,12 @@ class NeRFTrainer:
                     break
         if cfg.background == "learned":  # what the ray sees past the box, as in training
             rgb = rgb + (1.0 - opacity)[:, None] * self.field.background(dirs)
-        expected = torch.where(torch.isnan(distance), distance, weighted_t / depth_weight.clamp_min(1e-12))
-        return {"rgb": rgb, "opacity": opacity, "distance": distance, "expected_distance": expected}
+        out = {"rgb": rgb, "opacity": opacity, "distance": distance}
+        if expected:
+            out["expected_distance"] = torch.where(
+                distance.isnan(), distance, weighted_t / depth_weight.clamp_min(1e-12)
+            )
+        return out
 
     def _camera_rays(self, camera: Camera) -> tuple[torch.Tensor, torch.Tensor]:
         o, d = camera.pixel_rays()
@@ -636,17 +642,15 @@ class NeRFTrainer:
         self.train_seconds = float(state["train_seconds"])
 
     def render(self, camera: Camera, table_z_m: float = 0.0) -> dict[str, np.ndarray]:
-        """Render a pinhole view: rgb (H, W, 3), opacity (H, W), and z-depths (H, W) in metres (NaN = none):
-        `depth` where transmittance first falls below 0.9, `expected_depth` the weight-averaged one."""
+        """Render a pinhole view: rgb (H, W, 3), opacity (H, W), depth (H, W) z-depth metres (NaN = none)."""
         o, d = self._camera_rays(camera)
         out = self.render_rays(o, d, table_z_m=table_z_m)
         shape = (camera.height, camera.width)
-        distance, expected = (out[key].cpu().numpy().reshape(shape) for key in ("distance", "expected_distance"))
+        distance = out["distance"].cpu().numpy().reshape(shape)
         return {
             "rgb": out["rgb"].cpu().numpy().reshape(*shape, 3),
             "opacity": out["opacity"].cpu().numpy().reshape(shape),
             "depth": camera.z_depth_of_ray_distance(distance).astype(np.float32),
-            "expected_depth": camera.z_depth_of_ray_distance(expected).astype(np.float32),
         }
 
     def render_depth(
@@ -659,7 +663,10 @@ class NeRFTrainer:
         """
         if rule not in ("transmittance", "expected"):
             raise InputError(f"depth rule must be 'transmittance' or 'expected', got {rule!r}")
-        return self.render(camera, table_z_m)["depth" if rule == "transmittance" else "expected_depth"]
+        o, d = self._camera_rays(camera)
+        out = self.render_rays(o, d, table_z_m=table_z_m, expected=rule == "expected")
+        distance = out["distance" if rule == "transmittance" else "expected_distance"].cpu().numpy()
+        return camera.z_depth_of_ray_distance(distance.reshape(camera.height, camera.width)).astype(np.float32)
 
     def render_heightmap(self, grid_xy: tuple[np.ndarray, np.ndarray], table_z_m: float = 0.0) -> np.ndarray:
         """Orthographic top-down heightmap (H, W) float32: height above the table, metres; NaN = no surface.
