@@ -58,6 +58,14 @@ class NeRFConfig:
     ± `table_slab_m` about the table plane z = 0 and the workspace column above it (± `workspace_half_m`, up to
     `depth_max_height_m`) — our choice: with the dataset's 24 views, fog in front of each camera, which no other
     camera sees, fits the images as well as the surface does (analytic sphere, 24 views: 26 cm median depth error)"""
+    table: Literal["learned", "known"] = "known"
+    """the table top z = 0: learned like the rest of the scene (density in the table slab; Evo-NeRF), or known — an
+    opaque plane with a texture of its own (`field.TableTexture`), free space below it, a ray's depth ending on it
+    where nothing in front did — our choice: a robot knows its table's height. A learned table is left with holes
+    (the learned background paints it) and fog over it (python -m bench.depth, seeds 201-205, 1000 steps: objects
+    2.1 → 1.8 cm, table 3.8 → 0.0 cm, floaters 14 → 2 % of the bare table; at 416 steps heightmap 2.3 → 1.8 cm)"""
+    table_texture_resolution: int = 2048
+    """finest grid resolution of the known table's texture over the scene box — 2048, the field's own (1 mm)"""
     table_slab_m: float = 0.02
     """half-thickness of the slab about the table plane where the table may hold density, metres — our choice"""
     workspace_half_m: float = 0.3

@@ -1,7 +1,7 @@
 """The radiance field: hash encoding → density MLP (exp activation) → colour MLP on SH view directions.
 
 Instant-NGP's NeRF network with Evo-NeRF A.1's 16-neuron density MLP. Points are world-frame metres;
-the field maps them into the scene box itself.
+the field maps them into the scene box itself. A known table (`nerf.table: known`) has a texture of its own.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from torch import nn
 from evonerf.nerf.config import NeRFConfig
 from evonerf.nerf.encoding import HashEncoding
 
-__all__ = ["NeRFField", "spherical_harmonics", "trunc_exp", "SceneBox", "init_linear_"]
+__all__ = ["NeRFField", "TableTexture", "spherical_harmonics", "trunc_exp", "SceneBox", "init_linear_"]
 
 
 class _TruncExp(torch.autograd.Function):
@@ -88,6 +88,32 @@ class SceneBox:
         return (x_world - self.lo.to(x_world.device)) / self.size_m
 
 
+class TableTexture(nn.Module):
+    """The known table's colour at points (x, y) of the table top: a hash encoding of its own (z held at the table)
+    and a small MLP, no view direction.
+
+    Its own encoding, so the field's hash table spends none of its entries on the table (sharing them, a small table
+    lost the objects to it); a colour of the point alone, so it cannot paint on the table what stands on it, parallax
+    and all, in place of density.
+    """
+
+    LEVELS, LOG2_SIZE, HIDDEN = 8, 16, 32
+    """hash levels (doubling from 16 to the finest), log2 entries per level, MLP width — our choice: 1 M parameters"""
+
+    def __init__(self, box: SceneBox, finest_resolution: int, generator: torch.Generator | None = None) -> None:
+        super().__init__()
+        self.box = box
+        self.encoding = HashEncoding(self.LEVELS, 2, self.LOG2_SIZE, 16, finest_resolution, generator=generator)
+        self.mlp = nn.Sequential(
+            nn.Linear(self.encoding.output_dim, self.HIDDEN), nn.ReLU(), nn.Linear(self.HIDDEN, 3), nn.Sigmoid()
+        )
+
+    def forward(self, xy: torch.Tensor) -> torch.Tensor:
+        """xy: (N, 2) world metres on the table top z = 0 → (N, 3) colour in [0, 1]."""
+        points = torch.cat([xy, torch.zeros_like(xy[:, :1])], -1)
+        return self.mlp(self.encoding(self.box.normalise(points)))
+
+
 BACKGROUND_SH_DEGREE = 2
 """Spherical-harmonics degree of the learned background: a smooth sky and horizon, not a second scene."""
 
@@ -121,6 +147,9 @@ class NeRFField(nn.Module):
         self.color_mlp = nn.Sequential(*layers)
         # What rays see once they leave the box (sky, the far table): a colour of the view direction alone.
         self.background_head = nn.Linear(BACKGROUND_SH_DEGREE**2, 3)
+        self.table_texture = (
+            TableTexture(self.box, config.table_texture_resolution, generator) if config.table == "known" else None
+        )
         if generator is not None:
             init_linear_(self, generator)
 

@@ -45,13 +45,31 @@ _STAGE_STEPS = 32
 
 
 def occupiable_boxes(config: NeRFConfig) -> list[tuple[np.ndarray, np.ndarray]]:
-    """World boxes (box_min, box_max) where `nerf.occupiable: table_top` lets density be: the table slab across
-    the scene box and the workspace column on it."""
+    """World boxes (box_min, box_max) where `nerf.occupiable: table_top` lets density be: the workspace column on
+    the table, and the table slab across the scene box unless the table is known."""
     half, slab, w = config.aabb_size_m / 2, config.table_slab_m, config.workspace_half_m
-    return [
-        (np.array([-half, -half, -slab]), np.array([half, half, slab])),
-        (np.array([-w, -w, -slab]), np.array([w, w, config.depth_max_height_m])),
-    ]
+    column = (np.array([-w, -w, -slab]), np.array([w, w, config.depth_max_height_m]))
+    if config.table == "known":
+        return [(np.array([-w, -w, 0.0]), column[1])]
+    return [(np.array([-half, -half, -slab]), np.array([half, half, slab])), column]
+
+
+def table_distance(config: NeRFConfig, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+    """(R,) distance along each ray to the known table top z = 0; inf where the ray never reaches it from above, or
+    the table is learned."""
+    down = (dirs[:, 2] < 0) & (origins[:, 2] > 0)
+    if config.table != "known" or not down.any():
+        return torch.full_like(origins[:, 0], math.inf)
+    return torch.where(down, -origins[:, 2] / dirs[:, 2].clamp(max=-1e-12), math.inf)
+
+
+def end_at_table(
+    t_starts: torch.Tensor, t_ends: torch.Tensor, ray_indices: torch.Tensor, t_table: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The packed samples in front of each ray's table distance `t_table` (R,), the last one cut at it."""
+    limit = t_table[ray_indices]
+    keep = t_starts < limit
+    return t_starts[keep], torch.minimum(t_ends[keep], limit[keep]), ray_indices[keep]
 
 
 def so3_exp(w: torch.Tensor) -> torch.Tensor:
@@ -229,8 +247,20 @@ class NeRFTrainer:
         """Each ray's stretch (near, far), each (R,), inside the scene box and the step schedule's range."""
         t_near, t_far = ray_aabb(origins, dirs, self.box_lo, self.box_lo + self.config.aabb_size_m)
         near = t_near.clamp(min=float(boundaries[0]))
-        far = t_far.clamp(max=float(boundaries[-1]))
+        far = torch.minimum(t_far, table_distance(self.config, origins, dirs)).clamp(max=float(boundaries[-1]))
         return near, torch.maximum(near, far)
+
+    def _colour_behind(
+        self, origins: torch.Tensor, dirs: torch.Tensor, t_table: torch.Tensor, background: torch.Tensor
+    ) -> torch.Tensor:
+        """(R, 3) colour a ray sees past its samples: the known table's texture where the ray meets the table inside
+        the scene box (`t_table` (R,) from `table_distance`), else `background` (R, 3)."""
+        hit = torch.isfinite(t_table).nonzero()[:, 0]
+        points = origins[hit] + dirs[hit] * t_table[hit, None]
+        inside = ((points >= self.box_lo) & (points <= self.box_lo + self.config.aabb_size_m)).all(-1)
+        if not inside.any():
+            return background
+        return background.index_put((hit[inside],), self.field.table_texture(points[inside, :2]))
 
     def _proposal_samples(
         self, origins: torch.Tensor, dirs: torch.Tensor, boundaries: torch.Tensor, training: bool
@@ -260,6 +290,7 @@ class NeRFTrainer:
             shift = torch.rand(origins.shape[0], generator=self.generator, device=self.device)[ray_idx]
             shift = shift * (t_ends - t_starts)
             t_starts, t_ends = t_starts + shift, t_ends + shift
+            t_starts, t_ends, ray_idx = end_at_table(t_starts, t_ends, ray_idx, table_distance(cfg, origins, dirs))
         if t_starts.numel() > cfg.max_samples_per_batch:  # drop the rays that do not fit whole
             n_rays = int(ray_idx[cfg.max_samples_per_batch])
             keep = ray_idx < n_rays
@@ -296,7 +327,7 @@ class NeRFTrainer:
             background = self.field.background(dirs)
         else:
             background = torch.zeros(n_rays, 3, device=self.device)
-        rgb = rgb + (1.0 - opacity) * background
+        rgb = rgb + (1.0 - opacity) * self._colour_behind(origins, dirs, table_distance(cfg, origins, dirs), background)
         loss = huber(rgb, target, cfg.huber_delta)
         if cfg.sparsity_weight:  # fog costs little colour but ends 0.9-transmittance depth early
             loss = loss + cfg.sparsity_weight * (ray_sigmas * (t_ends - t_starts)).mean()
@@ -456,7 +487,8 @@ class NeRFTrainer:
         """Colour, opacity and depth of rays (R, 3), marching in stages.
 
         Density more than `depth_max_height_m` above `table_z_m` is ignored for depth (Evo-NeRF C.1);
-        a ray stops once its colour transmittance is below `early_stop_transmittance` and its depth is found.
+        a ray stops once its colour transmittance is below `early_stop_transmittance` and its depth is found,
+        or once it reaches a known table (`nerf.table: known`), which ends its depth where nothing in front did.
 
         Returns:
             rgb (R, 3), opacity (R,), distance (R,) along the ray where transmittance first falls below
@@ -471,15 +503,20 @@ class NeRFTrainer:
         distance = torch.full((n_all,), math.nan, device=self.device)
         weighted_t = torch.zeros(n_all, device=self.device)  # Σ w t and Σ w of the samples depth counts
         depth_weight = torch.zeros(n_all, device=self.device)
+        depth_left = torch.ones(n_all, device=self.device)  # transmittance for depth past the last sample
+        t_table = table_distance(cfg, origins, dirs)
+        background = self.field.background(dirs) if cfg.background == "learned" else torch.zeros_like(rgb)
         n_steps = boundaries.numel() - 1
         for c0 in range(0, n_all, cfg.render_chunk_rays):
-            alive = torch.arange(c0, min(c0 + cfg.render_chunk_rays, n_all), device=self.device)
+            chunk = torch.arange(c0, min(c0 + cfg.render_chunk_rays, n_all), device=self.device)
+            alive = chunk
             t_rgb = torch.ones(alive.numel(), device=self.device)
             t_depth = torch.ones(alive.numel(), device=self.device)
             for s0 in range(0, n_steps, _STAGE_STEPS) if self.proposal is None else [0]:  # proposals: one stage
                 o, d = origins[alive], dirs[alive]
                 if self.proposal is None:
                     t_starts, t_ends, idx = self.grid.sample(o, d, boundaries, s0, s0 + _STAGE_STEPS)
+                    t_starts, t_ends, idx = end_at_table(t_starts, t_ends, idx, t_table[alive])
                 else:
                     t_starts, t_ends, idx, _ = self._proposal_samples(o, d, boundaries, training=False)
                 if t_starts.numel():
@@ -505,14 +542,23 @@ class NeRFTrainer:
                     distance[alive[found]] = dist[found]
                     tau_d = torch.zeros(n, device=self.device).index_add_(0, idx, sig_d * (t_ends - t_starts))
                     t_depth = t_depth * torch.exp(-tau_d)
+                    depth_left[alive] = t_depth
                 keep = (t_rgb >= cfg.early_stop_transmittance) | (t_depth >= cfg.depth_transmittance)
+                if self.proposal is None:  # past the table nothing is left to see
+                    keep &= t_table[alive] > float(boundaries[min(s0 + _STAGE_STEPS, n_steps)])
                 alive, t_rgb, t_depth = alive[keep], t_rgb[keep], t_depth[keep]
                 if alive.numel() == 0:
                     break
-        if cfg.background == "learned":  # what the ray sees past the box, as in training
-            rgb = rgb + (1.0 - opacity)[:, None] * self.field.background(dirs)
+            # what the ray sees past its samples, as in training: the known table, or what lies beyond the box
+            behind = self._colour_behind(origins[chunk], dirs[chunk], t_table[chunk], background[chunk])
+            rgb[chunk] += (1.0 - opacity[chunk])[:, None] * behind
+        on_table = torch.isfinite(t_table)  # an opaque known table ends the depth of a ray nothing stopped before
+        distance = torch.where(distance.isnan() & on_table, t_table, distance)
         out = {"rgb": rgb, "opacity": opacity, "distance": distance}
         if expected:
+            table_weight = torch.where(on_table, depth_left, 0.0)
+            weighted_t = weighted_t + table_weight * torch.where(on_table, t_table, 0.0)
+            depth_weight = depth_weight + table_weight
             out["expected_distance"] = torch.where(
                 distance.isnan(), distance, weighted_t / depth_weight.clamp_min(1e-12)
             )
@@ -526,8 +572,8 @@ class NeRFTrainer:
         )
 
     # -- the fitted field on disk ---------------------------------------------------------------
-    FIELD_VERSION = 2
-    """version of the file `save_field` writes (2: the occupancy grid keeps its allowed region)"""
+    FIELD_VERSION = 3
+    """version of the file `save_field` writes (2: the occupancy grid keeps its allowed region; 3: the table)"""
 
     def save_field(self, path: str | Path) -> Path:
         """Write what rendering needs (config, field, occupancy grid, proposal sampler) to `path`, atomically.

@@ -72,7 +72,6 @@ SMALL = dataclasses.replace(
     render_chunk_rays=2048,
     tv_weight=0.0,  # at the paper's 15/N the 300 steps of test_trainer end 6.5 cm off the surface, not 2.0 (measured)
     background="black",
-    occupiable="box",  # the tiny ring scene fits worse inside the table-top region (2.3 dB, not 5.1; not understood)
 )
 """The paper's NeRF with a tiny batch and grid: the tests' default trainer."""
 

@@ -34,7 +34,7 @@ W, H, K = CAMERAS[0].width, CAMERAS[0].height, CAMERAS[0].K
 TINY = {
     "heightmap": {"size_px": 32, "metres_per_px": 0.018},
     "radnet": LOOP_TINY["radnet"],
-    "nerf": dict(LOOP_TINY["nerf"], occupiable="box"),  # as SMALL: the ring scene fits worse in the table-top region
+    "nerf": LOOP_TINY["nerf"],
     "planner": {"min_confidence": 0.0},
     "service": {"plan_every_steps": 4, "checkpoint_every_s": 0.2, "max_upload_bytes": 400_000, "change_frames": 2},
 }

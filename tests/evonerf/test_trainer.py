@@ -54,8 +54,9 @@ def test_depth_follows_the_surface(fitted):
 
 
 def test_both_depth_rules_on_an_analytic_slab():
-    """A half-space of constant density σ under z = top seen straight down: the ray's transmittance is exp(−σ s)
-    past the top, so it falls below 0.9 at s = ln(1/0.9)/σ and the weight-averaged distance is 1/σ."""
+    """A slab of constant density σ from z = top down to the known table, seen straight down: the ray's transmittance
+    is exp(−σ s) past the top, so it falls below 0.9 at s = ln(1/0.9)/σ, and the weight-averaged distance, with the
+    table taking what the slab leaves, is (1 − exp(−σ top))/σ."""
     sigma, top, eye = 40.0, 0.06, 0.4
     trainer = NeRFTrainer(SMALL, seed=0)
     trainer.field.forward = lambda points, sh: (
@@ -67,7 +68,7 @@ def test_both_depth_rules_on_an_analytic_slab():
     transmittance, expected = trainer.render_depth(camera), trainer.render_depth(camera, rule="expected")
     assert np.isfinite(transmittance).all() and np.isfinite(expected).all()
     np.testing.assert_allclose(np.median(transmittance), eye - top + np.log(1 / 0.9) / sigma, atol=5e-4)
-    np.testing.assert_allclose(np.median(expected), eye - top + 1 / sigma, atol=2e-3)
+    np.testing.assert_allclose(np.median(expected), eye - top + (1 - np.exp(-sigma * top)) / sigma, atol=1e-3)
     with pytest.raises(InputError, match="'transmittance' or 'expected'"):
         trainer.render_depth(camera, rule="median")
 
@@ -118,22 +119,22 @@ def test_trainer_runs_on_cuda():
     assert trainer.field.encoding.table.device.type == "cuda" and trainer.grid.values.device.type == "cuda"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 17: 16.7 cm at seed 0 (14.5 / 2.45 / 1.95 cm at seeds 1-3; without the near-camera gradient "
-    "scaling 2.25 / 18.1 / 2.04 / 2.57 cm): this 0.45 m ring scene is either fogged or within ~2 cm, by seed",
-)
 def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
-    """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface."""
+    """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface, on the sphere
+    as on the table (3 mm on the sphere measured; 19 cm, the table behind it, when the table was the field's own)."""
     trainer, camera, (_, depth_gt) = fitted
-    err = np.abs(trainer.render_depth(camera) - depth_gt)[np.isfinite(depth_gt)]
-    assert np.nanmedian(err) < 0.02
+    err = np.abs(trainer.render_depth(camera) - depth_gt)
+    _, table_depth = render_view(camera, with_sphere=False)
+    on_sphere = np.isfinite(depth_gt) & ~(np.abs(depth_gt - table_depth) < 1e-4)
+    assert on_sphere.sum() > 100
+    assert np.median(np.nan_to_num(err[np.isfinite(depth_gt)], nan=np.inf)) < 0.02
+    assert np.median(np.nan_to_num(err[on_sphere], nan=np.inf)) < 0.02
 
 
 def test_learned_background_shows_where_the_box_is_empty():
     """With no occupied cell every ray leaves the box: its colour is the learned background of its direction."""
     camera = ring_cameras(4)[0]
-    trainer = NeRFTrainer(dataclasses.replace(SMALL, background="learned"), seed=0)
+    trainer = NeRFTrainer(dataclasses.replace(SMALL, background="learned", table="learned"), seed=0)
     trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
     trainer.grid.occupied.zero_()
     out = trainer.render(camera)
@@ -142,6 +143,48 @@ def test_learned_background_shows_where_the_box_is_empty():
     np.testing.assert_allclose(out["rgb"].reshape(-1, 3), expected, atol=1e-6)
     assert np.ptp(expected, axis=0).max() > 1e-3  # it depends on the direction, so the check means something
     assert np.isnan(out["depth"]).all()
+
+
+def test_a_known_table_is_an_opaque_texture_with_free_space_below(monkeypatch):
+    """With no density, a ray that reaches the table top ends there: its depth is the table's, its colour the table
+    texture's at the point it meets (the same from any view) inside the scene box and the background past it, and a
+    ray that looks up sees the background; the heightmap reads the bare table; training never asks the field about a
+    point below the table, even where the occupancy grid would let it."""
+    trainer = NeRFTrainer(dataclasses.replace(SMALL, background="learned", occupiable="box"), seed=0)
+    with torch.no_grad():  # a texture that varies over the table, so the colour check means something
+        trainer.field.table_texture.encoding.table.uniform_(-1.0, 1.0)
+    trainer.grid.occupied.zero_()
+    K = np.array([[40.0, 0, 32], [0, 40.0, 24], [0, 0, 1]])
+    camera = Camera(K, look_at([0.1, 0.2, 0.3], [1.0, 0.6, 0.25]), 64, 48)  # the table, far past the box, the sky
+    out = trainer.render(camera)
+    o, d = camera.pixel_rays()
+    down = d[:, 2] < 0
+    t = np.where(down, -o[:, 2] / np.where(down, d[:, 2], -1.0), np.nan)
+    hit = o + d * np.nan_to_num(t)[:, None]
+    inside = down & (np.abs(hit[:, :2]) <= 1.0).all(-1)
+    assert 100 < inside.sum() < down.sum() < d.shape[0]  # every case is in view
+    z = camera.z_depth_of_ray_distance(t.reshape(48, 64))
+    np.testing.assert_allclose(out["depth"], z, rtol=1e-5, equal_nan=True)
+    with torch.no_grad():
+        texture = trainer.field.table_texture(torch.as_tensor(hit[inside, :2], dtype=torch.float32)).numpy()
+        background = trainer.field.background(torch.as_tensor(d, dtype=torch.float32)).numpy()
+    rgb = out["rgb"].reshape(-1, 3)
+    np.testing.assert_allclose(rgb[inside], texture, atol=1e-4)  # float32 hit points on a rough texture
+    np.testing.assert_allclose(rgb[~inside], background[~inside], atol=1e-5)
+    assert np.ptp(texture, axis=0).max() > 0.05
+    spec = HeightmapSpec(16, 0.01)
+    np.testing.assert_array_equal(trainer.render_heightmap(spec.pixel_centres_world()), 0.0)
+
+    lowest = []
+    forward = trainer.field.forward
+    monkeypatch.setattr(
+        trainer.field, "forward", lambda x, *a, **k: lowest.append(float(x[:, 2].min())) or forward(x, *a, **k)
+    )
+    ring = ring_cameras(2)[0]
+    trainer.add_frame(render_view(ring)[0], ring.T_world_cam, ring.K)
+    trainer.grid.occupied[:] = True  # every cell of the box, those below the table too
+    trainer._train_step()
+    assert lowest and min(lowest) >= -1e-6
 
 
 def test_tv_points_are_drawn_only_while_tv_acts(monkeypatch):
