@@ -48,10 +48,10 @@ def occupiable_boxes(config: NeRFConfig) -> list[tuple[np.ndarray, np.ndarray]]:
     """World boxes (box_min, box_max) where `nerf.occupiable: table_top` lets density be: the workspace column on
     the table, and the table slab across the scene box unless the table is known."""
     half, slab, w = config.aabb_size_m / 2, config.table_slab_m, config.workspace_half_m
-    column = (np.array([-w, -w, -slab]), np.array([w, w, config.depth_max_height_m]))
+    column_top = np.array([w, w, config.depth_max_height_m])
     if config.table == "known":
-        return [(np.array([-w, -w, 0.0]), column[1])]
-    return [(np.array([-half, -half, -slab]), np.array([half, half, slab])), column]
+        return [(np.array([-w, -w, 0.0]), column_top)]
+    return [(np.array([-half, -half, -slab]), np.array([half, half, slab])), (np.array([-w, -w, -slab]), column_top)]
 
 
 def table_distance(config: NeRFConfig, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
