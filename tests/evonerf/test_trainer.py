@@ -32,9 +32,9 @@ def test_tiny_scene_reaches_a_psnr_floor(fitted):
     out = trainer.render(camera)
     mse = float(((out["rgb"] - image) ** 2).mean())
     mse_flat = float(((image.mean((0, 1)) - image) ** 2).mean())  # the best constant colour
-    # 4.6–5.1 dB measured across runs (7.0 before training samples were jittered, which the depth below needs);
-    # a fog that only matches the mean gains ~0
-    assert 10 * np.log10(mse_flat / mse) > 4.0
+    # 9.8 dB measured with the table known (4.6–5.1 with it learned in the box); a fog that only matches the mean
+    # gains ~0
+    assert 10 * np.log10(mse_flat / mse) > 8.0
     assert trainer.n_frames == 24 and trainer.step == 300
 
 
@@ -121,7 +121,7 @@ def test_trainer_runs_on_cuda():
 
 def test_depth_at_the_paper_threshold_is_on_the_surface(fitted):
     """The bar the engine must reach (Evo-NeRF C.1 depth): most rays end within 2 cm of the surface, on the sphere
-    as on the table (3 mm on the sphere measured; 19 cm, the table behind it, when the table was the field's own)."""
+    as on the table (3 mm on the sphere measured; 4.7 cm with the table learned in the box)."""
     trainer, camera, (_, depth_gt) = fitted
     err = np.abs(trainer.render_depth(camera) - depth_gt)
     _, table_depth = render_view(camera, with_sphere=False)
