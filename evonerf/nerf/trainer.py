@@ -57,9 +57,9 @@ def occupiable_boxes(config: NeRFConfig) -> list[tuple[np.ndarray, np.ndarray]]:
 def table_distance(config: NeRFConfig, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
     """(R,) distance along each ray to the known table top z = 0; inf where the ray never reaches it from above, or
     the table is learned."""
-    down = (dirs[:, 2] < 0) & (origins[:, 2] > 0)
-    if config.table != "known" or not down.any():
+    if config.table != "known":
         return torch.full_like(origins[:, 0], math.inf)
+    down = (dirs[:, 2] < 0) & (origins[:, 2] > 0)
     return torch.where(down, -origins[:, 2] / dirs[:, 2].clamp(max=-1e-12), math.inf)
 
 
