@@ -1,4 +1,4 @@
-# RGBGrasp's capture (Liu et al. 2023): a 90° approach arc ending above the objects, few views.
+# RGBGrasp's capture (Liu et al. 2023): a 90° arc in the table plane, few views.
 # Lay it over a preset: `evonerf scene render --config rgbgrasp ...`.
 trajectory:
   kind: rgbgrasp

@@ -1,7 +1,7 @@
 """Capture trajectories of the wrist camera, and the pose noise of a real arm.
 
 Two presets: Evo-NeRF A.2's three sweeps about the workspace centre (52 views recorded on the real
-robot) and RGBGrasp's 90° approach arc that ends above the objects with fewer than 10 views. Two
+robot) and RGBGrasp's 90° arc in the table plane with fewer than 10 views. Two
 kinds of noise, kept apart: viewpoint randomisation (recorded with the view) and pose error (not
 recorded: where the camera really was differs from where the robot believes it was).
 """
@@ -26,7 +26,7 @@ class TrajectoryConfig:
     """Where the wrist camera goes and what it sees."""
 
     kind: Literal["evonerf", "rgbgrasp"] = "evonerf"
-    """evonerf: 3 sweeps of Evo-NeRF A.2; rgbgrasp: the 90° approach arc of RGBGrasp"""
+    """evonerf: 3 sweeps of Evo-NeRF A.2; rgbgrasp: RGBGrasp's 90° arc in the table plane"""
     n_views: int = 52
     """views along the trajectory — 52 recorded on the real robot, Evo-NeRF B"""
     radius_m: float = 0.55
@@ -43,8 +43,12 @@ class TrajectoryConfig:
     """sweeps about the z axis, alternating direction — 3, Evo-NeRF A.2"""
     arc_views: int = 8
     """views on the RGBGrasp arc — fewer than 10, RGBGrasp"""
-    arc_start_deg: float = 0.0
-    """elevation where the RGBGrasp arc starts, degrees; it ends 90° later, straight above — RGBGrasp"""
+    arc_span_deg: float = 90.0
+    """azimuth range of the RGBGrasp arc, centred on the robot's side, degrees — 90°, RGBGrasp ("a 90° arc
+    trajectory in the table plane", its 90° view range)"""
+    arc_elevation_deg: float = 45.0
+    """elevation of the RGBGrasp arc above the table, degrees — our choice (RGBGrasp gives none): high enough
+    that every view looks down into the workspace, as Evo-NeRF A.2's sweeps end at 50°"""
     width_px: int = 160
     """image width, pixels — 1280 on the real robot (Evo-NeRF A.2); 160 in the cpu preset"""
     height_px: int = 90
@@ -98,8 +102,8 @@ def capture_poses(config: TrajectoryConfig) -> list[np.ndarray]:
     else:
         if config.arc_views < 2:
             raise InputError(f"trajectory.arc_views must be at least 2, got {config.arc_views}")
-        phi = np.linspace(config.arc_start_deg, config.arc_start_deg + 90.0, config.arc_views)
-        eyes = _on_sphere(config.radius_m, np.zeros_like(phi), phi)
+        theta = np.linspace(-0.5, 0.5, config.arc_views) * config.arc_span_deg
+        eyes = _on_sphere(config.radius_m, theta, np.full_like(theta, config.arc_elevation_deg))
     return [look_at(eye, np.zeros(3)) for eye in eyes]
 
 

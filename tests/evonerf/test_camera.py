@@ -63,7 +63,10 @@ def test_trajectory_looks_at_the_workspace_centre():
         elevations.append(np.degrees(np.arcsin(eye[2] / config.radius_m)))
     assert min(elevations) == pytest.approx(15.0) and max(elevations) == pytest.approx(50.0)
     arc = capture_poses(TrajectoryConfig(kind="rgbgrasp"))
-    assert len(arc) < 10 and np.allclose(arc[-1][:3, 2], [0, 0, -1])  # ends straight above
+    eyes = np.array([T[:3, 3] for T in arc])
+    azimuths = np.degrees(np.arctan2(eyes[:, 1], -eyes[:, 0]))
+    assert len(arc) < 10 and np.allclose(eyes[:, 2], eyes[0, 2])  # an arc in the table plane
+    assert azimuths.max() - azimuths.min() == pytest.approx(90.0)
 
 
 def test_bad_poses_are_clear_errors(tmp_path):
