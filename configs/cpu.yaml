@@ -13,6 +13,7 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160Ã
   grid_resolution: 64
   rays_per_batch: 1024
   max_samples_per_batch: 32768
+  cone_angle: 0.004            # Instant-NGP's default, as rendering: at Evo-NeRF's 0.04 a training step 0.55 m out is 2.2 cm and glass walls blur (python -m bench.depth, seeds 201-205: objects 1.8 -> 1.0 cm, heightmap 2.1 -> 1.2 cm; 46 -> 76 s for 1000 steps)
   tv_points: 4096
   tv_weight: 0.0               # TV at 15/N on ÏƒÂ·dt_min fogs some scenes and thins others: with the table known, objects 4.5 cm, heightmap 4.4 cm, seed 201 fogged whole, against 1.8 and 2.1 without (python -m bench.depth, seeds 201-205; learned table: objects 19.7 and 11.6 cm on seeds 202, 203 against 1.8 and 2.8)
   background: learned          # random pushes every ray opaque at once (fog in front of each camera: objects 23 cm, table 38 cm on seeds 201-205, python -m bench.depth); the sky and far table need a colour
@@ -21,5 +22,5 @@ nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160Ã
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
   n_views: 24
-declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.053 s a step
+declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.06-0.09 s a step (python -m bench.depth)
   early_stop_every: 8           # a 128Â² heightmap render + Rad-Net costs several NeRF steps' time on 2 cores: 6 checks a pass
