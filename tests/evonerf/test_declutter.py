@@ -33,6 +33,7 @@ TINY = {
         "tv_weight": 0.0,
         "background": "black",
         "marching_steps": 128,
+        "cone_angle": 0.04,  # Evo-NeRF's coarse steps: 40 steps of 128 rays find the sphere
         "grid_warmup_steps": 4,
     },
     "planner": {"analytic": {"max_candidates": 4000, "n_refine": 8}, "min_confidence": 0.0},  # an untrained net
