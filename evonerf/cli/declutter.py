@@ -31,7 +31,12 @@ SECTIONS = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, required=True, help="run folder to write (an existing one resumes)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="run folder to write (an existing one resumes, with the same options or more --scenes)",
+    )
     parser.add_argument(
         "--methods",
         help="comma-separated: evonerf,scratch,analytic,oracle,label,rgbd,sixdof,sixdof_gt,sixdof_rgbd",

@@ -1,5 +1,7 @@
 """A decluttering run: every method × capture mode × scene, written as records that a killed run resumes from.
 
+A run resumes with the same config, or with more scenes (`--scenes`): scene k is the same table in any run.
+
 The run folder holds `config.yaml`, `grasps.jsonl` (one line per attempt), `rounds.jsonl` (one line per round,
 written after its grasps, so a round without its line is redone), `metrics.json`, `summary.md`, `rates.png`
 and `grasps/*.png`.
@@ -74,6 +76,20 @@ def _append(path: Path, records: list[dict]) -> None:
         os.fsync(f.fileno())
 
 
+def _check_resumable(saved: dict, resolved: dict, out: Path) -> None:
+    """Refuse to resume `out` with another config; more scenes are allowed, since scene k's seed depends on k alone."""
+    resolved = yaml.safe_load(yaml.safe_dump(resolved))
+    had, asked = saved["declutter"]["n_scenes"], resolved["declutter"]["n_scenes"]
+    if asked < had:
+        raise InputError(f"{out} holds a run of {had} scenes; resume it with --scenes {had} or more")
+    saved["declutter"]["n_scenes"] = asked
+    if saved != resolved:
+        raise InputError(
+            f"{out} holds a run with a different config; resume it with the same options (more --scenes may be"
+            " asked for) or use a new --out"
+        )
+
+
 def run_declutter(
     config, net, out: Path, meshes=None, preset: str = "cpu", progress: bool = True, service=None
 ) -> dict:
@@ -82,7 +98,8 @@ def run_declutter(
     `service` (an `evonerf.client.Client`) runs the `evonerf` method in the service it talks to.
 
     Raises:
-        InputError: `out` holds a run made with a different config, or the config is not runnable.
+        InputError: `out` holds a run made with a different config (other than fewer scenes), or the config is not
+            runnable.
     """
     from tqdm import tqdm
 
@@ -91,13 +108,8 @@ def run_declutter(
     out.mkdir(parents=True, exist_ok=True)
     resolved = configs.to_dict(config)
     if (out / "config.yaml").is_file():
-        saved = yaml.safe_load((out / "config.yaml").read_text())
-        if saved != yaml.safe_load(yaml.safe_dump(resolved)):
-            raise InputError(
-                f"{out} holds a run with a different config; resume it with the same options or use a new --out"
-            )
-    else:
-        configs.save_yaml(config, out / "config.yaml")
+        _check_resumable(yaml.safe_load((out / "config.yaml").read_text()), resolved, out)
+    configs.save_yaml(config, out / "config.yaml")
     grasps, rounds = read_records(out)
     configs.atomic_write(out / "grasps.jsonl", "".join(json.dumps(g) + "\n" for g in grasps))
     configs.atomic_write(out / "rounds.jsonl", "".join(json.dumps(r) + "\n" for r in rounds))

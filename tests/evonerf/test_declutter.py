@@ -153,6 +153,21 @@ def test_a_killed_run_resumes_and_a_changed_config_is_refused(tmp_path, net):
         run_declutter(_config(methods=("oracle", "rgbd"), captures=("full",), n_objects=2), net, tmp_path)
 
 
+def test_a_run_grows_by_more_scenes_and_keeps_its_rounds(tmp_path, net):
+    one = _config(methods=("oracle",), captures=("full",), n_objects=1)
+    two = _config(methods=("oracle",), captures=("full",), n_objects=1, n_scenes=2)
+    run_declutter(one, net, tmp_path / "grown", progress=False)
+    first = read_records(tmp_path / "grown")[1]
+    run_declutter(two, net, tmp_path / "grown", progress=False)
+    run_declutter(two, net, tmp_path / "whole", progress=False)
+    strip = lambda records: [{k: v for k, v in r.items() if k != "compute_s"} for r in records]  # noqa: E731
+    grown, whole = read_records(tmp_path / "grown")[1], read_records(tmp_path / "whole")[1]
+    assert grown[0]["compute_s"] == first[0]["compute_s"]  # scene 0 was not run again
+    assert strip(grown) == strip(whole) and len(whole) == 2
+    with pytest.raises(InputError, match="2 scenes"):
+        run_declutter(one, net, tmp_path / "grown")
+
+
 def test_reset_boxes_cover_the_removed_object_with_the_jaws_and_both_places_of_a_moved_one():
     config = _config()
     m, top, below = config.evolve.reset_margin_m, config.evolve.reset_height_m, config.evolve.reset_below_m
