@@ -55,6 +55,11 @@ def _config(**declutter) -> Config:
     return configs.from_dict(Config, data)
 
 
+def _untimed(records: list[dict]) -> list[dict]:
+    """Records without their compute seconds, the one field a rerun may change."""
+    return [{k: v for k, v in r.items() if k != "compute_s"} for r in records]
+
+
 @pytest.fixture(scope="module")
 def net():
     return RadNet(_config().radnet)
@@ -123,7 +128,7 @@ def test_same_seed_gives_the_same_records(tmp_path, net):
     for name in ("a", "b"):
         run_declutter(config, net, tmp_path / name, progress=False)
         grasps, rounds = read_records(tmp_path / name)
-        runs.append([{k: v for k, v in r.items() if k != "compute_s"} for r in grasps + rounds])
+        runs.append(_untimed(grasps + rounds))
     assert runs[0] == runs[1]
     scratch = [r for r in runs[0] if r["method"] == "scratch" and "attempt" in r]
     assert all(r["nerf_steps"] == r["frames_captured"] * steps_per_frame(config) for r in scratch)
@@ -147,8 +152,7 @@ def test_a_killed_run_resumes_and_a_changed_config_is_refused(tmp_path, net):
     (tmp_path / "rounds.jsonl").write_text(lines[0] + "\n" + lines[1][:20])  # killed while writing round 2
     run_declutter(config, net, tmp_path, progress=False)
     resumed = read_records(tmp_path)
-    strip = lambda records: [{k: v for k, v in r.items() if k != "compute_s"} for r in records]  # noqa: E731
-    assert strip(resumed[0]) == strip(complete[0]) and strip(resumed[1]) == strip(complete[1])
+    assert _untimed(resumed[0]) == _untimed(complete[0]) and _untimed(resumed[1]) == _untimed(complete[1])
     with pytest.raises(InputError, match="different config"):
         run_declutter(_config(methods=("oracle", "rgbd"), captures=("full",), n_objects=2), net, tmp_path)
 
@@ -160,10 +164,9 @@ def test_a_run_grows_by_more_scenes_and_keeps_its_rounds(tmp_path, net):
     first = read_records(tmp_path / "grown")[1]
     run_declutter(two, net, tmp_path / "grown", progress=False)
     run_declutter(two, net, tmp_path / "whole", progress=False)
-    strip = lambda records: [{k: v for k, v in r.items() if k != "compute_s"} for r in records]  # noqa: E731
     grown, whole = read_records(tmp_path / "grown")[1], read_records(tmp_path / "whole")[1]
     assert grown[0]["compute_s"] == first[0]["compute_s"]  # scene 0 was not run again
-    assert strip(grown) == strip(whole) and len(whole) == 2
+    assert _untimed(grown) == _untimed(whole) and len(whole) == 2
     with pytest.raises(InputError, match="2 scenes"):
         run_declutter(one, net, tmp_path / "grown")
 
