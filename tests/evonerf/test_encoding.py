@@ -1,4 +1,7 @@
-"""The numba and PyTorch hash encodings agree in values and gradients; the fused Adam matches torch's."""
+"""The numba and PyTorch hash encodings agree in values and gradients; the fused Adam matches torch's;
+denormals flush to zero on every thread."""
+
+import platform
 
 import pytest
 import torch
@@ -75,6 +78,22 @@ def test_fused_adam_matches_torch_adam():
         assert float(big.grad.abs().max()) == 0.0  # the fused step zeroes what it consumed
     torch.testing.assert_close(big, big2, atol=1e-6, rtol=1e-5)
     torch.testing.assert_close(small, small2, atol=1e-6, rtol=1e-5)
+
+
+def _denormals(n: int) -> torch.Tensor:
+    """n float32 denormals (5.9e-39), made from their bits: writing the number itself would flush it already."""
+    return torch.full((n,), 0x00400000, dtype=torch.int32).view(torch.float32)
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="flush-to-zero is x86's MXCSR mode")
+def test_denormals_flush_to_zero_on_every_worker_thread():
+    n = 1 << 20  # large enough that torch and numba split it over their worker threads
+    assert torch.count_nonzero(_denormals(n) * 3.0) == 0  # a normal 1.8e-38 wherever the mode is off
+    param = torch.zeros(n, requires_grad=True)
+    param.grad = _denormals(n)
+    opt = FusedAdam([param])
+    opt.step()  # the numba kernel: its first moment would be 0.1 · g, a denormal
+    assert torch.count_nonzero(opt.state[param]["exp_avg"]) == 0
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
