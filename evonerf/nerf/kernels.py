@@ -208,23 +208,23 @@ def encode_backward_input(x, table, grad_out, scales, res, dense, grad_x):
 def adam_step(param, grad, exp_avg, exp_avg_sq, lr, beta1, beta2, eps, bias1, bias2, zero_grad):
     """One fused Adam update of flat float32 arrays, in place; optionally zeroes `grad` as it reads it.
 
-    `bias1`, `bias2` are 1 − beta^t. Matches `torch.optim.Adam` (no weight decay, no amsgrad).
+    `bias1`, `bias2` are 1 − beta^t. Matches `torch.optim.Adam` (no weight decay, no amsgrad). The scalars are
+    float32 before the loop: float64 ones would make every element a conversion and the loop unvectorised (8x).
     """
-    n = param.shape[0]
-    step = lr / bias1
-    inv_sqrt_b2 = 1.0 / np.sqrt(bias2)
-    n_chunks = 64
-    chunk = (n + n_chunks - 1) // n_chunks
-    for k in prange(n_chunks):
-        for i in range(k * chunk, min(n, (k + 1) * chunk)):
-            g = grad[i]
-            m = beta1 * exp_avg[i] + (1.0 - beta1) * g
-            v = beta2 * exp_avg_sq[i] + (1.0 - beta2) * g * g
-            exp_avg[i] = m
-            exp_avg_sq[i] = v
-            param[i] -= step * m / (np.sqrt(v) * inv_sqrt_b2 + eps)
-            if zero_grad:
-                grad[i] = 0.0
+    step = np.float32(lr / bias1)
+    b1, b2 = np.float32(beta1), np.float32(beta2)
+    c1, c2 = np.float32(1.0 - beta1), np.float32(1.0 - beta2)
+    inv_sqrt_b2 = np.float32(1.0 / np.sqrt(bias2))
+    e = np.float32(eps)
+    for i in prange(param.shape[0]):
+        g = grad[i]
+        m = b1 * exp_avg[i] + c1 * g
+        v = b2 * exp_avg_sq[i] + c2 * g * g
+        exp_avg[i] = m
+        exp_avg_sq[i] = v
+        param[i] -= step * m / (np.sqrt(v) * inv_sqrt_b2 + e)
+        if zero_grad:
+            grad[i] = 0.0
 
 
 @njit(inline="always")
