@@ -244,18 +244,32 @@ def _ray_box(o0, o1, o2, d0, d1, d2, lo0, lo1, lo2, size):
 
 
 @njit(inline="always")
-def _march_one(i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, out_start, out_end, fill, base):
+def _first_step_past(boundaries, k, k_hi, t):
+    """The first step in [k, k_hi) whose midpoint (float32, as the march computes it) is at least t; k_hi if none."""
+    while k < k_hi:
+        mid = (k + k_hi) // 2
+        if np.float32(0.5) * (np.float32(boundaries[mid]) + np.float32(boundaries[mid + 1])) < t:
+            k = mid + 1
+        else:
+            k_hi = mid
+    return k
+
+
+@njit(inline="always")
+def _march_one(
+    i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, t_stop, out_start, out_end, fill, base
+):
     g = occupied.shape[0]
     o0, o1, o2 = rays_o[i, 0], rays_o[i, 1], rays_o[i, 2]
     d0, d1, d2 = rays_d[i, 0], rays_d[i, 1], rays_d[i, 2]
     t_near, t_far = _ray_box(o0, o1, o2, d0, d1, d2, lo[0], lo[1], lo[2], size)
     count = 0
     inv_cell = g / size
-    for k in range(step_lo, step_hi):
+    for k in range(_first_step_past(boundaries, step_lo, step_hi, t_near), step_hi):  # from the box, not the camera
         a = np.float32(boundaries[k])
         b = np.float32(boundaries[k + 1])
         m = np.float32(0.5) * (a + b)
-        if m >= t_far:
+        if m >= t_far or a >= t_stop[i]:
             break
         if m <= t_near:
             continue
@@ -273,23 +287,36 @@ def _march_one(i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def march_count(rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, counts):
+def march_count(rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, t_stop, counts):
     """Samples per ray of `evonerf.nerf.render.march_rays` (same rules), written into counts (R,)."""
     dummy = np.empty(0, np.float32)
     for i in prange(rays_o.shape[0]):
         counts[i] = _march_one(
-            i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, dummy, dummy, False, 0
+            i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, t_stop, dummy, dummy, False, 0
         )
 
 
 @njit(parallel=True, cache=True, nogil=True)
 def march_fill(
-    rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, offsets, t_starts, t_ends, ray_indices
+    rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, t_stop, offsets, t_starts, t_ends, ray_indices
 ):
     """Packed samples of `march_rays`: ray i's samples go to [offsets[i], offsets[i] + count_i)."""
     for i in prange(rays_o.shape[0]):
         n = _march_one(
-            i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, t_starts, t_ends, True, offsets[i]
+            i,
+            rays_o,
+            rays_d,
+            occupied,
+            lo,
+            size,
+            boundaries,
+            step_lo,
+            step_hi,
+            t_stop,
+            t_starts,
+            t_ends,
+            True,
+            offsets[i],
         )
         for j in range(n):
             ray_indices[offsets[i] + j] = i

@@ -154,9 +154,12 @@ class OccupancyGrid(nn.Module):
         boundaries: torch.Tensor,
         step_lo: int = 0,
         step_hi: int | None = None,
+        t_stop: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Packed samples (t_starts, t_ends, ray_indices) of the rays in occupied cells; see `march_rays`."""
-        return march_rays(rays_o, rays_d, self.occupied, self.box_lo, self.box_size, boundaries, step_lo, step_hi)
+        return march_rays(
+            rays_o, rays_d, self.occupied, self.box_lo, self.box_size, boundaries, step_lo, step_hi, t_stop
+        )
 
     def density_at_least(self, min_density: float) -> torch.Tensor:
         """Flat indices of seen cells whose stored density (value / dt_min) is at least `min_density`, 1/m."""

@@ -57,6 +57,7 @@ def march_rays(
     boundaries: torch.Tensor,
     step_lo: int = 0,
     step_hi: int | None = None,
+    t_stop: torch.Tensor | None = None,
     force_reference: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Samples of the shared schedule that lie inside the box and in occupied cells.
@@ -66,6 +67,7 @@ def march_rays(
         occupied: (G, G, G) bool occupancy of the box's cells, indexed [ix, iy, iz].
         box_lo: (3,) box corner, metres; box_size: side, metres.
         boundaries: (S + 1,) from `step_boundaries`; steps [step_lo, step_hi) are considered.
+        t_stop: (R,) distances where rays end (e.g. the table top): steps that start there or beyond are not taken.
         force_reference: take the vectorised PyTorch path (the CUDA path) on CPU too.
 
     Returns:
@@ -76,8 +78,10 @@ def march_rays(
     if step_hi <= step_lo or rays_o.shape[0] == 0:
         empty = torch.zeros(0, device=device)
         return empty, empty, torch.zeros(0, dtype=torch.long, device=device)
+    if t_stop is None:
+        t_stop = torch.full((rays_o.shape[0],), math.inf, device=device)
     if device.type == "cpu" and not force_reference:
-        return _march_numba(rays_o, rays_d, occupied, box_lo, box_size, boundaries, step_lo, step_hi)
+        return _march_numba(rays_o, rays_d, occupied, box_lo, box_size, boundaries, step_lo, step_hi, t_stop)
     b = boundaries[step_lo : step_hi + 1].to(device=device, dtype=torch.float32)
     starts, ends = b[:-1], b[1:]
     mids = 0.5 * (starts + ends)
@@ -87,7 +91,10 @@ def march_rays(
     pos = (rays_o[:, None, :] - box_lo) + rays_d[:, None, :] * mids[None, :, None]  # (R, S, 3)
     cell = torch.floor(pos * (grid / box_size)).long()
     inside = (
-        ((cell >= 0) & (cell < grid)).all(-1) & (mids[None, :] > t_near[:, None]) & (mids[None, :] < t_far[:, None])
+        ((cell >= 0) & (cell < grid)).all(-1)
+        & (mids[None, :] > t_near[:, None])
+        & (mids[None, :] < t_far[:, None])
+        & (starts[None, :] < t_stop[:, None])
     )
     cell = cell.clamp(0, grid - 1)
     flat = (cell[..., 0] * grid + cell[..., 1]) * grid + cell[..., 2]
@@ -96,20 +103,23 @@ def march_rays(
     return starts[step], ends[step], ray_indices
 
 
-def _march_numba(rays_o, rays_d, occupied, box_lo, box_size, boundaries, step_lo, step_hi):
+def _march_numba(rays_o, rays_d, occupied, box_lo, box_size, boundaries, step_lo, step_hi, t_stop):
     o = rays_o.detach().float().contiguous().numpy()
     d = rays_d.detach().float().contiguous().numpy()
     occ = occupied.contiguous().numpy()
     lo = box_lo.float().numpy()
     b = boundaries.double().numpy()
+    stop = t_stop.detach().float().contiguous().numpy()
     counts = np.empty(o.shape[0], dtype=np.int64)
-    kernels.march_count(o, d, occ, lo, np.float32(box_size), b, step_lo, step_hi, counts)
+    kernels.march_count(o, d, occ, lo, np.float32(box_size), b, step_lo, step_hi, stop, counts)
     offsets = np.cumsum(counts) - counts
     total = int(counts.sum())
     t_starts = np.empty(total, np.float32)
     t_ends = np.empty(total, np.float32)
     ray_indices = np.empty(total, np.int64)
-    kernels.march_fill(o, d, occ, lo, np.float32(box_size), b, step_lo, step_hi, offsets, t_starts, t_ends, ray_indices)
+    kernels.march_fill(
+        o, d, occ, lo, np.float32(box_size), b, step_lo, step_hi, stop, offsets, t_starts, t_ends, ray_indices
+    )
     return torch.from_numpy(t_starts), torch.from_numpy(t_ends), torch.from_numpy(ray_indices)
 
 

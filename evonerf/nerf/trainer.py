@@ -284,13 +284,14 @@ class NeRFTrainer:
             origins, dirs, target = origins[:n_rays], dirs[:n_rays], target[:n_rays]
             return origins, dirs, target, *self._proposal_samples(origins, dirs, self.boundaries, training=True)
         with torch.no_grad():
-            t_starts, t_ends, ray_idx = self.grid.sample(origins, dirs, self.boundaries)
+            t_table = table_distance(cfg, origins, dirs)
+            t_starts, t_ends, ray_idx = self.grid.sample(origins, dirs, self.boundaries, t_stop=t_table)
             # Every ray shares one step schedule; unjittered, the field would be fitted only on the shells at those
             # distances from each camera, and anything between them would be free to hold fog (Instant-NGP jitters too).
             shift = torch.rand(origins.shape[0], generator=self.generator, device=self.device)[ray_idx]
             shift = shift * (t_ends - t_starts)
             t_starts, t_ends = t_starts + shift, t_ends + shift
-            t_starts, t_ends, ray_idx = end_at_table(t_starts, t_ends, ray_idx, table_distance(cfg, origins, dirs))
+            t_starts, t_ends, ray_idx = end_at_table(t_starts, t_ends, ray_idx, t_table)
         if t_starts.numel() > cfg.max_samples_per_batch:  # drop the rays that do not fit whole
             n_rays = int(ray_idx[cfg.max_samples_per_batch])
             keep = ray_idx < n_rays
@@ -515,8 +516,9 @@ class NeRFTrainer:
             for s0 in range(0, n_steps, _STAGE_STEPS) if self.proposal is None else [0]:  # proposals: one stage
                 o, d = origins[alive], dirs[alive]
                 if self.proposal is None:
-                    t_starts, t_ends, idx = self.grid.sample(o, d, boundaries, s0, s0 + _STAGE_STEPS)
-                    t_starts, t_ends, idx = end_at_table(t_starts, t_ends, idx, t_table[alive])
+                    t_stop = t_table[alive]
+                    t_starts, t_ends, idx = self.grid.sample(o, d, boundaries, s0, s0 + _STAGE_STEPS, t_stop)
+                    t_starts, t_ends, idx = end_at_table(t_starts, t_ends, idx, t_stop)
                 else:
                     t_starts, t_ends, idx, _ = self._proposal_samples(o, d, boundaries, training=False)
                 if t_starts.numel():

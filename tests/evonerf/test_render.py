@@ -60,19 +60,22 @@ def test_step_schedule_grows_by_the_cone_angle():
     assert dt.max() == pytest.approx(0.05) and b[-1] >= 3.0
 
 
-def test_numba_and_torch_marching_pick_the_same_samples():
+@pytest.mark.parametrize("occupied_fraction", [0.5, 0.03])  # the sparse grid makes the numba march skip far
+def test_numba_and_torch_marching_pick_the_same_samples(occupied_fraction):
     g = torch.Generator().manual_seed(0)
-    occupied = torch.rand(16, 16, 16, generator=g) > 0.5
+    occupied = torch.rand(16, 16, 16, generator=g) < occupied_fraction
     o = torch.rand(200, 3, generator=g) * 1.6 - 0.8
     d = torch.nn.functional.normalize(torch.randn(200, 3, generator=g), dim=-1)
-    b = step_boundaries(0.0, 7.0, 0.04, 0.0034, 0.05)
+    b = step_boundaries(0.0, 7.0, 0.004, 0.0034, 0.05)
     lo = torch.tensor([-1.0, -1.0, -1.0])
-    for window in ((0, None), (5, 40)):
-        fast = march_rays(o, d, occupied, lo, 2.0, b, *window)
-        ref = march_rays(o, d, occupied, lo, 2.0, b, *window, force_reference=True)
-        assert fast[0].numel() > 100
-        for a, r in zip(fast, ref, strict=True):
-            assert torch.equal(a, r)
+    t_stop = torch.where(torch.rand(200, generator=g) < 0.5, torch.rand(200, generator=g) * 2, torch.inf)
+    for window in ((0, None), (5, 400)):
+        for stop in (None, t_stop):
+            fast = march_rays(o, d, occupied, lo, 2.0, b, *window, t_stop=stop)
+            ref = march_rays(o, d, occupied, lo, 2.0, b, *window, t_stop=stop, force_reference=True)
+            assert fast[0].numel() > 100
+            for a, r in zip(fast, ref, strict=True):
+                assert torch.equal(a, r)
 
 
 def test_marching_skips_empty_cells_and_stops_at_the_box():
