@@ -9,8 +9,7 @@ radnet:                       # a quarter of the default widths, the U-Net on th
   rotation_widths: [2, 4, 8, 16]
 train:
   precision: bf16-mixed        # autocast to bfloat16: 3x faster steps on this machine's AMX cores (python -m bench.radnet)
-nerf:                         # sized for 2 cores: ~1000 steps of a 52-view 160×90 scene in about a minute
-  grid_resolution: 64
+nerf:                         # sized for 2 cores: 1000 steps of 21 glass views in about a minute; the occupancy grid is Instant-NGP's 128 cells a side (64 took the same 58 s median fit, objects 1.1 vs 0.9 cm, heightmap 1.13 vs 1.06 cm; python -m bench.depth, seeds 201-205)
   rays_per_batch: 1024
   max_samples_per_batch: 32768
   cone_angle: 0.004            # Instant-NGP's default, as rendering: at Evo-NeRF's 0.04 a training step 0.55 m out is 2.2 cm and glass walls blur (python -m bench.depth, seeds 201-205: objects 1.8 -> 1.0 cm, heightmap 2.1 -> 1.2 cm; 46 -> 76 s for 1000 steps)
