@@ -182,9 +182,8 @@ def encode_backward_input(x, table, grad_out, scales, res, dense, grad_x):
                 h0 = np.float32(0.0)
                 h1 = np.float32(0.0)
                 h2 = np.float32(0.0)
-                if n_feat == 2:
-                    g0 = grad_out[i, 2 * lev]
-                    g1 = grad_out[i, 2 * lev + 1]
+                g0 = grad_out[i, lev * n_feat]
+                g1 = grad_out[i, lev * n_feat + 1] if n_feat == 2 else np.float32(0.0)
                 for c in range(8):
                     idx = _corner(c, a0, b0, a1, b1, a2, b2, d, mask)
                     if n_feat == 2:

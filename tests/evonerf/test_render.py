@@ -60,11 +60,11 @@ def test_step_schedule_grows_by_the_cone_angle():
     assert dt.max() == pytest.approx(0.05) and b[-1] >= 3.0
 
 
-@pytest.mark.parametrize("occupied_fraction", [0.5, 0.03])  # the sparse grid makes the numba march skip far
+@pytest.mark.parametrize("occupied_fraction", [0.5, 0.03])
 def test_numba_and_torch_marching_pick_the_same_samples(occupied_fraction):
     g = torch.Generator().manual_seed(0)
     occupied = torch.rand(16, 16, 16, generator=g) < occupied_fraction
-    o = torch.rand(200, 3, generator=g) * 1.6 - 0.8
+    o = torch.rand(200, 3, generator=g) * 3.2 - 1.6  # inside the box and outside it: marches start where rays enter
     d = torch.nn.functional.normalize(torch.randn(200, 3, generator=g), dim=-1)
     b = step_boundaries(0.0, 7.0, 0.004, 0.0034, 0.05)
     lo = torch.tensor([-1.0, -1.0, -1.0])
