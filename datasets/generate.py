@@ -36,6 +36,7 @@ from datasets.grasps import GraspConfig
 from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
+from evonerf.nerf import flush_denormals
 from evonerf.nerf.config import NeRFConfig
 from evonerf.pointcloud import CloudConfig
 from radnet.heightmap import HeightmapConfig
@@ -207,6 +208,8 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
     from radnet.heightmap import HeightmapSpec
 
     config = configs.from_dict(GeneratorConfig, config_data)
+    # This thread's float mode before any pool starts: Ray may have imported this module on another thread.
+    flush_denormals()
     # Fix both thread pools: parallel float sums depend on how work is split, and Ray pins its own.
     torch.set_num_threads(config.dataset.threads_per_scene)
     numba.set_num_threads(min(config.dataset.threads_per_scene, numba.config.NUMBA_NUM_THREADS))
