@@ -163,44 +163,40 @@ def encode_backward_input(x, table, grad_out, scales, res, dense, grad_x):
     n_levels, size, n_feat = table.shape
     mask = size - 1
     one = np.float32(1.0)
-    n_blocks = (n + _FWD_BLOCK - 1) // _FWD_BLOCK
-    for blk in prange(n_blocks):
-        start = blk * _FWD_BLOCK
-        stop = min(start + _FWD_BLOCK, n)
-        for i in range(start, stop):
-            grad_x[i, 0] = 0.0
-            grad_x[i, 1] = 0.0
-            grad_x[i, 2] = 0.0
-        # Level-major inside a block, as the forward: one level's table stays in cache for the block.
+    for i in prange(n):
+        go = grad_out[i].copy()
+        g0 = np.float32(0.0)
+        g1 = np.float32(0.0)
+        g2 = np.float32(0.0)
         for lev in range(n_levels):
-            tab = table[lev]
-            d = dense[lev]
             s = scales[lev]
-            r = res[lev]
-            for i in range(start, stop):
-                a0, b0, a1, b1, a2, b2, w0, w1, w2 = _cell(x[i, 0], x[i, 1], x[i, 2], s, r, d, mask)
-                h0 = np.float32(0.0)
-                h1 = np.float32(0.0)
-                h2 = np.float32(0.0)
-                g0 = grad_out[i, lev * n_feat]
-                g1 = grad_out[i, lev * n_feat + 1] if n_feat == 2 else np.float32(0.0)
-                for c in range(8):
-                    idx = _corner(c, a0, b0, a1, b1, a2, b2, d, mask)
-                    if n_feat == 2:
-                        v = tab[idx, 0] * g0 + tab[idx, 1] * g1
-                    else:
-                        v = np.float32(0.0)
-                        for f in range(n_feat):
-                            v += tab[idx, f] * grad_out[i, lev * n_feat + f]
-                    c0 = w0 if c & 1 else one - w0
-                    c1 = w1 if c & 2 else one - w1
-                    c2 = w2 if c & 4 else one - w2
-                    h0 += (v if c & 1 else -v) * c1 * c2
-                    h1 += (v if c & 2 else -v) * c0 * c2
-                    h2 += (v if c & 4 else -v) * c0 * c1
-                grad_x[i, 0] += h0 * s
-                grad_x[i, 1] += h1 * s
-                grad_x[i, 2] += h2 * s
+            d = dense[lev]
+            tab = table[lev]
+            a0, b0, a1, b1, a2, b2, w0, w1, w2 = _cell(x[i, 0], x[i, 1], x[i, 2], s, res[lev], d, mask)
+            h0 = np.float32(0.0)
+            h1 = np.float32(0.0)
+            h2 = np.float32(0.0)
+            for c in range(8):
+                idx = _corner(c, a0, b0, a1, b1, a2, b2, d, mask)
+                v = np.float32(0.0)
+                for f in range(n_feat):
+                    v += tab[idx, f] * go[lev * n_feat + f]
+                c0 = w0 if c & 1 else one - w0
+                c1 = w1 if c & 2 else one - w1
+                c2 = w2 if c & 4 else one - w2
+                if not c & 1:
+                    v0 = -v
+                else:
+                    v0 = v
+                h0 += v0 * c1 * c2
+                h1 += (v if c & 2 else -v) * c0 * c2
+                h2 += (v if c & 4 else -v) * c0 * c1
+            g0 += h0 * s
+            g1 += h1 * s
+            g2 += h2 * s
+        grad_x[i, 0] = g0
+        grad_x[i, 1] = g1
+        grad_x[i, 2] = g2
 
 
 @njit(parallel=True, fastmath=True, cache=True, nogil=True)
