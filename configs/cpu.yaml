@@ -21,5 +21,5 @@ nerf:                         # sized for 2 cores: 1000 steps of 21 glass views 
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
   n_views: 24
-declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.05-0.07 s a step (python -m bench.depth)
+declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.06-0.09 s a step (python -m bench.depth)
   early_stop_every: 8           # a 128² heightmap render + Rad-Net costs several NeRF steps' time on 2 cores: 6 checks a pass

@@ -58,7 +58,7 @@ class DeclutterConfig:
     nerf_step_s: float = 0.026
     """simulated seconds one NeRF step takes; between frames the NeRF trains frame_interval_s / this steps —
     0.026 s: 1000 steps over the 52-view trajectory, what the robot trains in real time (Evo-NeRF B). The clock
-    stands for a GPU in every preset; a cpu-preset step takes 0.05-0.07 s on 2 cores (`python -m bench.depth`)"""
+    stands for a GPU in every preset; a cpu-preset step takes 0.06-0.09 s on 2 cores (`python -m bench.depth`)"""
     min_pass_steps: int = 0
     """after its last frame a pass trains the NeRF until it has taken at least this many steps, then plans — 0:
     Evo-NeRF plans when capture ends (its 1000 steps come with the 52 views); RGBGrasp trains about 1200 steps a
