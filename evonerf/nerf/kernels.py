@@ -239,18 +239,6 @@ def _ray_box(o0, o1, o2, d0, d1, d2, lo0, lo1, lo2, size):
 
 
 @njit(inline="always")
-def _first_step_past(boundaries, k, k_hi, t):
-    """The first step in [k, k_hi) whose midpoint (float32, as the march computes it) is at least t; k_hi if none."""
-    while k < k_hi:
-        mid = (k + k_hi) // 2
-        if np.float32(0.5) * (np.float32(boundaries[mid]) + np.float32(boundaries[mid + 1])) < t:
-            k = mid + 1
-        else:
-            k_hi = mid
-    return k
-
-
-@njit(inline="always")
 def _march_one(
     i, rays_o, rays_d, occupied, lo, size, boundaries, step_lo, step_hi, t_stop, out_start, out_end, fill, base
 ):
@@ -260,7 +248,7 @@ def _march_one(
     t_near, t_far = _ray_box(o0, o1, o2, d0, d1, d2, lo[0], lo[1], lo[2], size)
     count = 0
     inv_cell = g / size
-    for k in range(_first_step_past(boundaries, step_lo, step_hi, t_near), step_hi):  # from the box, not the camera
+    for k in range(step_lo, step_hi):
         a = np.float32(boundaries[k])
         b = np.float32(boundaries[k + 1])
         m = np.float32(0.5) * (a + b)
