@@ -19,6 +19,7 @@ from typing import Any
 
 import lightning as L
 import numpy as np
+import scipy.stats
 import torch
 from lightning.pytorch.loggers import CSVLogger
 from torch.utils.data import DataLoader, Dataset, RandomSampler
@@ -131,7 +132,8 @@ class SixDofModule(L.LightningModule):
 
 
 def validation_metrics(logits: np.ndarray, quality: np.ndarray, scenes: np.ndarray, success: float) -> dict[str, float]:
-    """Top-1 quality per scene (scored, random, best), accuracy at `success`, and ECE of the scores."""
+    """Top-1 quality per scene (scored, random, best), accuracy at `success`, ECE of the scores, and their ROC AUC:
+    the chance that a candidate of quality ≥ `success` scores above one below it (0.5 = chance; NaN with one class)."""
     score = 1 / (1 + np.exp(-logits))
     top1, mean, best = [], [], []
     for scene in np.unique(scenes):
@@ -147,7 +149,17 @@ def validation_metrics(logits: np.ndarray, quality: np.ndarray, scenes: np.ndarr
         "top1_success": float(np.mean(np.array(top1) >= success)),
         "accuracy": float(np.mean((score >= success) == good)),
         "ece": expected_calibration_error(score, good),
+        "auc": _roc_auc(logits, good),
     }
+
+
+def _roc_auc(logits: np.ndarray, good: np.ndarray) -> float:
+    """Mann–Whitney ROC AUC of `logits` for labels `good`, ties counted half."""
+    n_good, n_bad = int(good.sum()), int((~good).sum())
+    if n_good == 0 or n_bad == 0:
+        return float("nan")
+    ranks = scipy.stats.rankdata(logits)
+    return float((ranks[good].sum() - n_good * (n_good + 1) / 2) / (n_good * n_bad))
 
 
 def fit(config, data: Sequence[str | Path], out: str | Path, progress: bool = True) -> dict[str, Any]:

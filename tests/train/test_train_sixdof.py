@@ -59,12 +59,13 @@ def test_the_stage_writes_labelled_candidates_the_same_every_time(dataset, tmp_p
 def test_cli_trains_a_scorer_that_ranks_above_chance(dataset, tmp_path, capsys):
     out = tmp_path / "run"
     args = ["train", "--model", "sixdof", "--data", str(dataset), "--out", str(out), "--no-progress"]
-    args += ["--train.val-split", "train", "--sixdof.epochs", "8", "--sixdof.batch-size", "32"]
+    args += ["--train.val-split", "train", "--sixdof.epochs", "16", "--sixdof.batch-size", "32"]
     args += [f"--sixdof.{k.replace('_', '-')}" + "=" + json.dumps(v) for k, v in TINY["sixdof"].items()]
     assert main(args) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     val = metrics["val"]
-    assert val["top1_quality"] >= val["top1_quality_random"]
+    # ranked over every candidate: the top-1 of three scenes is too coarse (one scene's pick moves it by 1/3)
+    assert val["auc"] > 0.58  # 0.60-0.72 over training seeds 1-4; an untrained scorer sits at 0.5
     assert (out / "reliability.png").is_file()
     net = load(out / "checkpoints" / "sixdof.ckpt")
     assert net.config.hidden == (16, 32)
@@ -81,6 +82,7 @@ def test_validation_metrics_score_each_scenes_top_pick():
     assert m["top1_quality_random"] == pytest.approx((0.6 + 0.45) / 2)
     assert m["top1_quality_best"] == pytest.approx((1.0 + 0.9) / 2)
     assert m["top1_success"] == pytest.approx(0.5)
+    assert m["auc"] == pytest.approx(4 / 6)  # good (-1, 0, 3) above bad (2, -3) in 4 of the 6 pairs
 
 
 def test_a_dataset_without_candidates_is_a_clear_error(tmp_path):
