@@ -16,7 +16,7 @@ nerf:                         # sized for 2 cores: 1000 steps of 21 glass views 
   tv_points: 4096
   tv_weight: 0.0               # TV at 15/N on σ·dt_min fogs some scenes and thins others: with the table known and this cone angle, objects 1.7 cm, heightmap 1.5 cm, seed 202's bare table 44 % fog, against 1.0 and 1.2 without (python -m bench.depth, seeds 201-205; at cone 0.04 4.5 and 4.4 cm against 1.8 and 2.1; learned table: objects 19.7 and 11.6 cm on seeds 202, 203 against 1.8 and 2.8)
   background: learned          # random pushes every ray opaque at once (fog in front of each camera: objects 23 cm, table 38 cm on seeds 201-205, python -m bench.depth); the sky and far table need a colour
-  sparsity_weight: 0.003       # L1 on σ·δt against fog (3-glass scene, true poses: object depth RMSE 0.05 m; 0.09 m at 0.01, 0.27 m at 0.03)
+  sparsity_weight: 0.001       # L1 on σ·δt against fog; at 0.003 it thinned clear glass away (python -m bench.depth, seeds 201-205: heightmap 1.01 -> 0.84 cm, objects 1.28 -> 1.18 cm, floaters 4.5 -> 5.3 %; at 0 floaters 9-16 %)
   render_chunk_rays: 4096
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
