@@ -3,8 +3,9 @@
 Prints one JSON object: `infer_ms` (median of `predict` with k=1 on the exported net: location map, NMS,
 one rotation patch), `infer_equivariant_ms` (the same on the e2cnn modules), `train_samples_per_s`
 (heightmaps per second of a location + rotation training step at batch 32 / 64, in the preset's
-`train.precision`) and, measured in the same run, `reference_train_samples_per_s`: the same step of the
-cpu preset's architecture before issue 14 (widths 4-8-16-32 / 4-8-8-16 at full resolution, float32).
+`train.precision` as this machine resolves `auto`) and, measured in the same run,
+`reference_train_samples_per_s`: the same step of the cpu preset's architecture before issue 14 (widths
+4-8-16-32 / 4-8-8-16 at full resolution, float32).
 Usage: .venv/bin/python -m bench.radnet [--preset cpu|paper] [--repeats N]
 """
 
@@ -22,6 +23,7 @@ import configs
 from evonerf.config import Config
 from radnet import RadNet, RadNetConfig
 from radnet.inference import extract_patches, predict
+from train.fit import precision
 
 REFERENCE = RadNetConfig(location_widths=(4, 8, 16, 32), rotation_widths=(4, 8, 8, 16))
 """the cpu preset's architecture before issue 14, trained in float32"""
@@ -76,7 +78,8 @@ def main() -> None:
         infer_ms = _median_ms(lambda: predict(exported, heightmap, 0.0045, k=1), args.repeats)
         infer_eq_ms = _median_ms(lambda: predict(net, heightmap, 0.0045, k=1), max(3, args.repeats // 4))
     steps = max(3, args.repeats // 4)
-    train = _train_samples_per_s(config.radnet, config.train.precision, steps)
+    train_precision = precision(config)
+    train = _train_samples_per_s(config.radnet, train_precision, steps)
     reference = _train_samples_per_s(REFERENCE, "32-true", steps)
     print(
         json.dumps(
@@ -85,7 +88,7 @@ def main() -> None:
                 "infer_ms": round(infer_ms, 2),
                 "infer_equivariant_ms": round(infer_eq_ms, 2),
                 "train_samples_per_s": round(train, 2),
-                "train_precision": config.train.precision,
+                "train_precision": train_precision,
                 "reference_train_samples_per_s": round(reference, 2),
                 "train_speedup": round(train / reference, 2),
                 "torch_threads": torch.get_num_threads(),

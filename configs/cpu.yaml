@@ -8,7 +8,7 @@ radnet:                       # a quarter of the default widths, the U-Net on th
   location_input_stride: 2
   rotation_widths: [2, 4, 8, 16]
 train:
-  precision: bf16-mixed        # autocast to bfloat16: 3x faster steps on this machine's AMX cores (python -m bench.radnet)
+  precision: auto              # bf16-mixed on a CPU with AMX (3x faster steps), float32 without bfloat16 arithmetic (bf16 18x slower there; python -m bench.radnet)
 nerf:                         # sized for 2 cores: 1000 steps of 21 glass views in about a minute; the occupancy grid is Instant-NGP's 128 cells a side (64 took the same 58 s median fit, objects 1.1 vs 0.9 cm, heightmap 1.13 vs 1.06 cm; python -m bench.depth, seeds 201-205)
   rays_per_batch: 1024
   max_samples_per_batch: 32768

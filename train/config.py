@@ -75,8 +75,9 @@ class TrainConfig:
     """keep each scene's arrays in memory after the first read (about 100 KB a scene): epochs after the
     first read no files — our choice"""
     precision: str = "32-true"
-    """Lightning's precision flag: 32-true, or bf16-mixed (autocast; 2–3× faster steps on a CPU with
-    AVX-512-BF16/AMX, measured in bench.radnet) and 16-mixed on a GPU"""
+    """Lightning's precision flag: 32-true, bf16-mixed (autocast; 2–3× faster steps on a CPU with AMX, 18×
+    slower on one without bfloat16 arithmetic, measured in bench.radnet), 16-mixed on a GPU, or auto:
+    bf16-mixed where the device has bfloat16 arithmetic, else 32-true (`train.fit.precision`)"""
     devices: str = "1"
     """Lightning's devices flag: how many (or which) accelerators train, e.g. 4 or "0,1" on a GPU machine"""
     strategy: str = "auto"

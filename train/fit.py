@@ -105,7 +105,7 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
         accelerator=accelerator(config),
         devices=int(tc.devices) if tc.devices.isdigit() else tc.devices,
         strategy=tc.strategy,
-        precision=tc.precision,
+        precision=precision(config),
         logger=[CSVLogger(out / "logs", name="csv"), TensorBoardLogger(out / "logs", name="tensorboard")],
         callbacks=[checkpoints, last, throughput],
         enable_progress_bar=progress,
@@ -169,6 +169,19 @@ def _resumable(last: Path, net_config) -> str | None:
 def accelerator(config) -> str:
     """Lightning's accelerator for the config's torch device."""
     return "gpu" if str(config.device).startswith("cuda") else "cpu"
+
+
+def precision(config) -> str:
+    """Lightning's precision flag for `train.precision`; `auto` is bf16-mixed where the device has bfloat16
+    arithmetic (a CPU with AMX or AVX-512-BF16, a GPU that supports it) and 32-true elsewhere: without it
+    torch emulates bfloat16 and a step is 18× slower (bench.radnet on an AVX2-only CPU)."""
+    if config.train.precision != "auto":
+        return config.train.precision
+    if accelerator(config) == "gpu":
+        native = torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    else:
+        native = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+    return "bf16-mixed" if native else "32-true"
 
 
 def _validator(config) -> L.Trainer:

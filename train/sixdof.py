@@ -29,7 +29,7 @@ from configs import InputError
 from sixdof.network import SixDofNet, checkpoint_payload, save
 from train.calibration import draw_reliability, expected_calibration_error
 from train.dataset import read_index
-from train.fit import accelerator, checkpoint_callbacks
+from train.fit import accelerator, checkpoint_callbacks, precision
 
 __all__ = ["CandidateSet", "SixDofModule", "validation_metrics", "fit", "evaluate"]
 
@@ -199,7 +199,7 @@ def fit(config, data: Sequence[str | Path], out: str | Path, progress: bool = Tr
         accelerator=accelerator(config),
         devices=int(tc.devices) if tc.devices.isdigit() else tc.devices,
         strategy=tc.strategy,
-        precision=tc.precision,
+        precision=precision(config),
         logger=CSVLogger(out / "logs", name="csv"),
         callbacks=[checkpoints, last],
         enable_progress_bar=progress,

@@ -226,3 +226,17 @@ def test_nerf_artifacts_haze_the_table_hole_objects_and_lose_thin_rims():
     assert holes.any() and not holes[h == 0].any()  # holes only where an object was
     again = augment.nerf_artifacts(h, np.random.default_rng(1), fog_max_m=0.03, hole_fraction=0.3, rim_loss_prob=1.0)
     assert np.array_equal(np.isnan(out), np.isnan(again)) and np.array_equal(out[seen], again[seen])
+
+
+@pytest.mark.parametrize(
+    ("amx", "avx512_bf16", "expected"),
+    [(True, False, "bf16-mixed"), (False, True, "bf16-mixed"), (False, False, "32-true")],
+)
+def test_auto_precision_takes_bfloat16_only_where_the_cpu_computes_it(monkeypatch, amx, avx512_bf16, expected):
+    from train.fit import precision
+
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    assert precision(configs.from_dict(Config, {"train": {"precision": "auto"}})) == expected
+    assert precision(configs.from_dict(Config, {"train": {"precision": "bf16-mixed"}})) == "bf16-mixed"  # as asked
+    assert configs.resolve(Config, "cpu").train.precision == "auto"
