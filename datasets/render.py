@@ -387,7 +387,9 @@ class SceneRenderer:
         self.config = config
         self.variant = mitsuba_variant(config)
         with tempfile.TemporaryDirectory(prefix="evonerf_render_") as tmp:
-            self._scene = mi.load_dict(_scene_dict(scene, look, config, Path(tmp)))
+            # optimize=False: Mitsuba would merge objects of identical material into one shape, and the
+            # mask, which names each pixel's object by its shape, would give those objects' pixels to the table
+            self._scene = mi.load_dict(_scene_dict(scene, look, config, Path(tmp)), optimize=False)
         self._path_tracer = mi.load_dict({"type": "path", "max_depth": config.max_depth})
         self._aov = mi.load_dict({"type": "aov", "aovs": "p:position,s:shape_index"})
         self._shape_to_object = _shape_index_lookup(self._scene)
