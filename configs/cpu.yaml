@@ -1,8 +1,8 @@
 # The default preset, sized for a 2-core CPU. Only what differs from the papers' values is here;
 # every other number is the dataclass default, documented where it is defined.
-trajectory:
-  width_px: 160
-  height_px: 90
+trajectory:                   # a quarter of the real camera's 1280x720 a side: at 160x90 a pixel 0.55 m out is 4.7 mm and glass walls blur into it (python -m bench.depth, seeds 201-205: objects 1.18 -> 0.95 cm, heightmap 0.84 -> 0.70 cm; renders 4x the time)
+  width_px: 320
+  height_px: 180
 radnet:                       # a quarter of the default widths, the U-Net on the halved heightmap: 10x faster training (python -m bench.radnet)
   location_widths: [2, 4, 8, 16]
   location_input_stride: 2

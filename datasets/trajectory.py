@@ -50,9 +50,9 @@ class TrajectoryConfig:
     """elevation of the RGBGrasp arc above the table, degrees — our choice (RGBGrasp gives none): high enough
     that every view looks down into the workspace, as Evo-NeRF A.2's sweeps end at 50°"""
     width_px: int = 160
-    """image width, pixels — 1280 on the real robot (Evo-NeRF A.2); 160 in the cpu preset"""
+    """image width, pixels — 1280 on the real robot (Evo-NeRF A.2); 320 in the cpu preset"""
     height_px: int = 90
-    """image height, pixels — 720 on the real robot (Evo-NeRF A.2); 90 in the cpu preset"""
+    """image height, pixels — 720 on the real robot (Evo-NeRF A.2); 180 in the cpu preset"""
     fov_x_deg: float = 69.0
     """horizontal field of view, degrees — 69°, a RealSense D415-class colour camera (our choice)"""
     jitter_translation_m: float = 0.005

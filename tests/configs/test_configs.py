@@ -78,7 +78,7 @@ def test_presets_load_and_validate_against_the_root_config():
         configs.resolve(Config, preset)
     with pytest.raises(ConfigError, match="unknown preset 'gpu'"):
         configs.load_preset("gpu")
-    assert configs.resolve(Config, "cpu").trajectory.width_px == 160
+    assert configs.resolve(Config, "cpu").trajectory.width_px == 320
     assert configs.resolve(Config, "paper").trajectory.width_px == 1280
 
 
