@@ -67,11 +67,11 @@ def test_objects_of_one_material_keep_their_own_ids_in_the_mask(rendered):
     clear = {"type": "glass", "roughness": 0.0, "scratch_seed": None}
     look = sample_look(scene, TINY_RENDER, np.random.default_rng(0))
     look.materials = {obj.object_id: dict(clear) for obj in scene.objects}
-    camera = max((v.camera for v in views), key=lambda c: len(np.unique(_ray_cast(scene, c, 1.0)[1])))
-    ids = _ray_cast(scene, camera, TINY_RENDER.table_size_m / 2)[1]
-    mask = SceneRenderer(scene, look, TINY_RENDER).render(camera).mask
-    assert len(np.unique(ids)) == 4  # the table and three objects in view
-    assert np.mean(ids == mask) > 0.98
+    cast = [_ray_cast(scene, v.camera, TINY_RENDER.table_size_m / 2)[1] for v in views]
+    best = max(range(len(views)), key=lambda i: len(np.unique(cast[i])))
+    mask = SceneRenderer(scene, look, TINY_RENDER).render(views[best].camera).mask
+    assert len(np.unique(cast[best])) == 4  # the table and three objects in view
+    assert np.mean(cast[best] == mask) > 0.98
 
 
 def test_depth_is_nan_where_rays_escape(rendered):
