@@ -32,8 +32,10 @@ FIGURES = (
 
 def _cli(argv: list[str]) -> None:
     from evonerf.cli import main
+    from evonerf.sim.decomposition import redirect_c_stdout
 
-    with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
+    # stdout carries the JSON alone: Python's prints and native loggers' (Mitsuba's) go to stderr
+    with redirect_c_stdout(2), contextlib.redirect_stdout(sys.stderr):
         code = main(argv)
     if code != 0:
         raise SystemExit(f"failed: evonerf {' '.join(argv)}")

@@ -98,12 +98,14 @@ _LIBC = ctypes.CDLL(None)
 
 
 @contextlib.contextmanager
-def redirect_c_stdout(path: Path | str, fd: int = 1):
-    """Send what C code writes to file descriptor `fd` (1: V-HACD's progress; 2: pybullet's banner) into `path`."""
+def redirect_c_stdout(target: Path | str | int, fd: int = 1):
+    """Send what C code writes to file descriptor `fd` (1: V-HACD's progress; 2: pybullet's banner) into the file
+    `target`, or onto the descriptor `target` (2: a bench's native logs onto stderr, its stdout kept for JSON)."""
     (sys.stdout if fd == 1 else sys.stderr).flush()
     saved = os.dup(fd)
-    with open(path, "ab") as sink:
-        os.dup2(sink.fileno(), fd)
+    with contextlib.ExitStack() as stack:
+        sink = target if isinstance(target, int) else stack.enter_context(open(target, "ab")).fileno()
+        os.dup2(sink, fd)
         try:
             yield
         finally:

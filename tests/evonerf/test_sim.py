@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 import pybullet
@@ -14,7 +15,7 @@ from datasets.gripper import GripperConfig
 from datasets.objects import make_glassware
 from datasets.scene import Scene, SceneObject
 from evonerf.sim import SimConfig, World, convex_decomposition
-from evonerf.sim.decomposition import read_parts
+from evonerf.sim.decomposition import read_parts, redirect_c_stdout
 from radnet.heightmap import TopDownGrasp
 
 BOX_XY = (0.05, 0.02)
@@ -179,6 +180,17 @@ def test_decomposition_is_cached_per_mesh(tmp_path, monkeypatch):
 def test_convex_mesh_needs_no_vhacd(tmp_path, monkeypatch):
     monkeypatch.setattr(pybullet, "vhacd", lambda *a, **k: pytest.fail("V-HACD called on a convex mesh"))
     assert len(read_parts(convex_decomposition(_box(), tmp_path))) == 1
+
+
+def test_native_stdout_goes_where_it_is_sent_and_comes_back(tmp_path, capfd):
+    with redirect_c_stdout(tmp_path / "native.txt"):
+        os.write(1, b"into the file\n")
+    with redirect_c_stdout(2):  # bench.depth: native logs onto stderr, stdout kept for its JSON
+        os.write(1, b"onto stderr\n")
+    os.write(1, b"back on stdout\n")
+    out, err = capfd.readouterr()
+    assert (tmp_path / "native.txt").read_text() == "into the file\n"
+    assert out == "back on stdout\n" and err == "onto stderr\n"
 
 
 def _tipping_grasp() -> TopDownGrasp:
