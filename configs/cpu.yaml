@@ -9,14 +9,14 @@ radnet:                       # a quarter of the default widths, the U-Net on th
   rotation_widths: [2, 4, 8, 16]
 train:
   precision: auto              # bf16-mixed on a CPU with AMX (3x faster steps), float32 without bfloat16 arithmetic (bf16 18x slower there; python -m bench.radnet)
-nerf:                         # sized for 2 cores: 1000 steps of 21 glass views in about a minute; the occupancy grid is Instant-NGP's 128 cells a side (64 took the same 58 s median fit, objects 1.1 vs 0.9 cm, heightmap 1.13 vs 1.06 cm; python -m bench.depth, seeds 201-205)
+nerf:                         # sized for 2 cores: 1000 steps of 21 glass views at 320x180 in 1-2 minutes (57-119 s a fit alone on an AMD EPYC, python -m bench.depth, seeds 201-210); the occupancy grid is Instant-NGP's 128 cells a side (64 took the same 58 s median fit at 160x90, objects 1.1 vs 0.9 cm, heightmap 1.13 vs 1.06 cm; seeds 201-205)
   rays_per_batch: 1024
   max_samples_per_batch: 32768
   cone_angle: 0.004            # Instant-NGP's default, as rendering: at Evo-NeRF's 0.04 a training step 0.55 m out is 2.2 cm and glass walls blur (python -m bench.depth, seeds 201-205: objects 1.8 -> 1.0 cm, heightmap 2.1 -> 1.2 cm; 46 -> 76 s for 1000 steps)
   tv_points: 4096
   tv_weight: 0.0               # TV at 15/N on σ·dt_min fogs some scenes and thins others: with the table known and this cone angle, objects 1.7 cm, heightmap 1.5 cm, seed 202's bare table 44 % fog, against 1.0 and 1.2 without (python -m bench.depth, seeds 201-205; at cone 0.04 4.5 and 4.4 cm against 1.8 and 2.1; learned table: objects 19.7 and 11.6 cm on seeds 202, 203 against 1.8 and 2.8)
   background: learned          # random pushes every ray opaque at once (fog in front of each camera: objects 23 cm, table 38 cm on seeds 201-205, python -m bench.depth); the sky and far table need a colour
-  sparsity_weight: 0.001       # L1 on σ·δt against fog; at 0.003 it thinned clear glass away (python -m bench.depth, seeds 201-205: heightmap 1.01 -> 0.84 cm, objects 1.28 -> 1.18 cm, floaters 4.5 -> 5.3 %; at 0 floaters 9-16 %)
+  sparsity_weight: 0.0003      # L1 on σ·δt against fog; heavier, it thins clear glass away (python -m bench.depth at 320x180 against 0.001: seeds 201-205 objects 0.95 -> 0.76 cm, heightmap 0.70 -> 0.66 cm; seeds 206-210 objects 0.97 -> 0.91 cm, heightmap 1.54 -> 1.58 cm, a lying bulb back; floaters 2-4 -> 3-5 %; at 0 floaters 9-16 % at 160x90)
   render_chunk_rays: 4096
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did

@@ -34,7 +34,7 @@ W, H, K = CAMERAS[0].width, CAMERAS[0].height, CAMERAS[0].K
 TINY = {
     "heightmap": {"size_px": 32, "metres_per_px": 0.018},
     "radnet": LOOP_TINY["radnet"],
-    # the sparsity these 40 steps on 4 views were written for: at the cpu preset's 0.001 the untrained net's fresh
+    # the sparsity these 40 steps on 4 views were written for: at the cpu preset's lighter one the untrained net's fresh
     # plan on this tiny 32² heightmap came out empty (no top-down fit valid), which three tests need a grasp of
     "nerf": {**LOOP_TINY["nerf"], "sparsity_weight": 0.003},
     "planner": {"min_confidence": 0.0},
