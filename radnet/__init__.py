@@ -26,6 +26,7 @@ _SOURCES = {
     "wrap_angle": "radnet.heightmap",
     "predict": "radnet.inference",
     "predict_maps": "radnet.inference",
+    "drop_specks": "radnet.inference",
     "fill_heightmap": "radnet.inference",
     "object_mask": "radnet.inference",
     "extract_patches": "radnet.inference",

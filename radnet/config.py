@@ -53,6 +53,11 @@ class PredictConfig:
     """non-maximum suppression: no two returned grasps are closer than this, pixels — our choice (2.7 cm)"""
     object_min_height_m: float = 0.005
     """pixels lower than this above the table are not objects and never grasped, metres — our choice"""
+    object_min_area_m2: float = 4e-4
+    """objects (8-connected pixels at least `object_min_height_m` high) smaller than this are specks of NeRF fog,
+    read as nothing seen, square metres — our choice: 4 cm² (20 px at 4.5 mm/px), a sixth of the smallest glass's
+    footprint (an upright bulb, 25 cm²), while a floater reads as a few pixels and Rad-Net plans on it
+    (`radnet.drop_specks` gives the measurement); 0 keeps every speck"""
     max_height_m: float = 0.35
     """heights above this are clipped to it (floaters), metres — 0.35, Evo-NeRF C.1"""
     workspace_half_m: float = 0.26

@@ -5,6 +5,9 @@ height 0 — a NeRF ray that never reaches transmittance 0.9 has passed through 
 become 0 and heights above `max_height_m` (floaters, Evo-NeRF C.1) are clipped to it. Pixels that were NaN
 or lower than `object_min_height_m` are not objects and are never returned as grasps.
 
+Speck rule (`drop_specks`): an object region smaller than `object_min_area_m2` is NeRF fog, read as nothing seen
+(NaN) before anything else — the net, the object mask and the hand's fit never see it.
+
 Ranking rule (`rank_candidates`): the location net's NMS peaks are ranked by their estimated success at their
 best angle, σ(location logit) · max over bins of σ(rotation logit), not by the location alone: both nets are
 trained with BCE on the label quality, so each output is a success probability, and a peak whose angle is
@@ -18,6 +21,7 @@ import math
 import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy import ndimage
 
 from configs import InputError
 from radnet import groups
@@ -27,6 +31,7 @@ from radnet.heightmap import HeightmapSpec, TopDownGrasp
 from radnet.model import RadNet
 
 __all__ = [
+    "drop_specks",
     "fill_heightmap",
     "object_mask",
     "extract_patches",
@@ -47,6 +52,29 @@ def object_mask(heightmap_m: np.ndarray, min_height_m: float = 0.005) -> np.ndar
     """(H, W) bool: pixels with a surface seen at least `min_height_m` above the table."""
     h = np.asarray(heightmap_m, dtype=np.float32)
     return np.isfinite(h) & (np.nan_to_num(h, nan=0.0) >= min_height_m)
+
+
+def drop_specks(heightmap_m: np.ndarray, metres_per_px: float, config: PredictConfig | None = None) -> np.ndarray:
+    """A float32 copy of a heightmap whose objects smaller than `config.object_min_area_m2` read as NaN (nothing seen).
+
+    An object is an 8-connected region of `object_mask`. Measured on the cpu preset's NeRF heightmaps of
+    `python -m bench.depth --seeds 201 ... 210`: 174 of their 195 fog regions are under 4 cm², against 39 of the
+    9082 object pixels (broken-off bits of glass); whole glasses cover 30 cm² and more.
+    """
+    config = config or PredictConfig()
+    if not metres_per_px > 0:
+        raise InputError(f"metres_per_px must be positive, got {metres_per_px}")
+    if config.object_min_area_m2 < 0:
+        raise InputError(f"predict.object_min_area_m2 must be at least 0, got {config.object_min_area_m2}")
+    h = np.array(heightmap_m, dtype=np.float32)
+    min_area_px = config.object_min_area_m2 / metres_per_px**2
+    if min_area_px <= 1:
+        return h
+    labels, _ = ndimage.label(object_mask(h, config.object_min_height_m), structure=np.ones((3, 3), dtype=bool))
+    area = np.bincount(labels.ravel()).astype(np.float64)
+    area[0] = np.inf  # the background is no speck
+    h[area[labels] < min_area_px] = np.nan
+    return h
 
 
 def extract_patches(heightmaps: torch.Tensor, centres: torch.Tensor, size: int) -> torch.Tensor:
@@ -100,10 +128,12 @@ def rank_candidates(location_logits: torch.Tensor, rotation_logits: torch.Tensor
 
 
 @torch.no_grad()
-def predict_maps(net: RadNet, heightmap_m: np.ndarray, config: PredictConfig | None = None) -> np.ndarray:
+def predict_maps(
+    net: RadNet, heightmap_m: np.ndarray, metres_per_px: float, config: PredictConfig | None = None
+) -> np.ndarray:
     """(H, W) float32 success probability of the location net, 0 where there is no object."""
     config = config or PredictConfig()
-    h = _check(heightmap_m, net)
+    h = drop_specks(_check(heightmap_m, net), metres_per_px, config)
     filled = fill_heightmap(h, config.max_height_m)
     x = torch.from_numpy(filled)[None, None].to(_device(net))
     prob = net.confidence(net.location(x))[0, 0].cpu().numpy()
@@ -146,7 +176,7 @@ def predict(
         raise InputError(f"k must be at least 1, got {k}")
     if not metres_per_px > 0:
         raise InputError(f"metres_per_px must be positive, got {metres_per_px}")
-    h = _check(heightmap_m, net)
+    h = drop_specks(_check(heightmap_m, net), metres_per_px, config)
     was_training = net.training
     net.eval()
     filled = fill_heightmap(h, config.max_height_m)

@@ -267,7 +267,7 @@ def _pictures(checkpoint: Path, val_set: SceneSamples, config, out: Path) -> lis
         entry = val_set.entries[index]
         scene = val_set.scene(index)
         metres_per_px = float(scene.meta.get("metres_per_px", config.heightmap.metres_per_px))
-        heatmap = predict_maps(net, scene.heightmap_m, config.predict)
+        heatmap = predict_maps(net, scene.heightmap_m, metres_per_px, config.predict)
         grasps = predict(
             net,
             scene.heightmap_m,

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
         gripper=config.grasps.gripper,
         fit=config.grasps.fit,
     )
-    heatmap = predict_maps(net, heightmap, config.predict)
+    heatmap = predict_maps(net, heightmap, hc.metres_per_px, config.predict)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     configs.save_yaml(config, out / "config.yaml")

@@ -76,7 +76,7 @@ def run_d3(config, net, out: Path, progress: bool = True) -> dict:
         trainer.add_frame(renderer.render(camera, int(rng.integers(2**31))).rgb, T_recorded, K)
         trainer.train(steps_per_frame(config))
     heightmaps = {"nerf": trainer.render_heightmap(spec.pixel_centres_world()), "gt": gt_heightmap(scene, spec)}
-    heatmaps = {name: predict_maps(net, h, config.predict) for name, h in heightmaps.items()}
+    heatmaps = {name: predict_maps(net, h, spec.metres_per_px, config.predict) for name, h in heightmaps.items()}
     result = {"paper": "upside-down ≤ 15 %, upright ≈ 80 % (Evo-NeRF D.3, on NeRF depth)", "peaks": {}}
     for name, heatmap in heatmaps.items():
         peaks = _peaks(heatmap, scene, spec)

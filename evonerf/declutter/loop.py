@@ -246,7 +246,7 @@ def run_round(
                 from evonerf.declutter.report import grasp_picture
 
                 name = f"{method_name}_{capture}_scene{scene:03d}_grasp{attempt:02d}.png"
-                grasp_picture(picture_dir / name, heightmap, method.judge.heatmap(heightmap), spec, grasp, record)
+                grasp_picture(picture_dir / name, heightmap, method.judge.heatmap(heightmap, spec), spec, grasp, record)
                 record["picture"] = f"{picture_dir.name}/{name}"
             records.append(record)
             log.debug("round %s attempt %d: %s", key, attempt, record["reason"])

@@ -71,8 +71,8 @@ class RadNetPlanner:
         grasps = sorted((g for g in grasps if g.confidence >= self.min_confidence), key=lambda g: -g.confidence)
         return grasps, np.array([g.confidence for g in grasps], dtype=np.float32)
 
-    def heatmap(self, heightmap_m: np.ndarray) -> np.ndarray:
+    def heatmap(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> np.ndarray:
         """Rad-Net's location heatmap (H, W) of a heightmap: the confidence of a grasp centred at each pixel."""
         from radnet.inference import predict_maps
 
-        return predict_maps(self.net, heightmap_m, self.config)
+        return predict_maps(self.net, spec.check(heightmap_m), spec.metres_per_px, self.config)

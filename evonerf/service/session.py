@@ -304,7 +304,8 @@ class Session:
         """Rad-Net's location heatmap of `plan`'s heightmap (computed once)."""
         if plan.heatmap is None:
             seen = np.isfinite(plan.heightmap).any()  # a fresh NeRF has seen nothing yet: nothing to grasp
-            plan.heatmap = self.radnet.heatmap(plan.heightmap) if seen else np.zeros(self.spec.shape, np.float32)
+            empty = np.zeros(self.spec.shape, np.float32)
+            plan.heatmap = self.radnet.heatmap(plan.heightmap, self.spec) if seen else empty
         return plan.heatmap
 
     def checkpoint(self, force: bool = False) -> bool:

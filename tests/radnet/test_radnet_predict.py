@@ -11,7 +11,7 @@ import torch
 import radnet
 from configs import InputError
 from radnet import PredictConfig, RadNet, RadNetConfig
-from radnet.inference import extract_patches, fill_heightmap, nms_peaks, rank_candidates
+from radnet.inference import drop_specks, extract_patches, fill_heightmap, nms_peaks, rank_candidates
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +25,23 @@ def test_fill_rule():
     h = np.array([[np.nan, -0.01], [0.1, 2.0]], dtype=np.float32)
     np.testing.assert_allclose(fill_heightmap(h, 0.35), [[0.0, 0.0], [0.1, 0.35]], rtol=1e-6)
     assert np.isnan(h[0, 0])  # the input is not modified
+
+
+def test_specks_smaller_than_the_area_read_as_nothing_seen():
+    h = np.full((32, 32), np.nan, dtype=np.float32)
+    h[:4, 20:] = 0.0  # bare table
+    h[1:5, 1:5] = 0.3  # 16 px: at 4.5 mm a pixel 3.2 cm², under the 4 cm² default — a speck
+    h[8:13, 1:6] = 0.05  # 25 px: kept
+    h[np.arange(8, 32), np.arange(8, 32)] = 0.02  # 24 px joined only at their corners: one object, kept
+    h[20, 1] = 0.004  # lower than an object: table, kept as it is
+    out = drop_specks(h, 0.0045)
+    assert h[1, 1] == np.float32(0.3)  # the input is not modified
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(h) | (h == np.float32(0.3)))
+    np.testing.assert_array_equal(out[np.isfinite(out)], h[np.isfinite(out)])
+    np.testing.assert_array_equal(drop_specks(h, 0.01), h)  # the area is in square metres: 16 cm² at 1 cm a pixel
+    np.testing.assert_array_equal(drop_specks(h, 0.0045, PredictConfig(object_min_area_m2=0.0)), h)
+    with pytest.raises(InputError, match="object_min_area_m2"):
+        drop_specks(h, 0.0045, PredictConfig(object_min_area_m2=-1.0))
 
 
 def test_nms_keeps_separated_peaks():
