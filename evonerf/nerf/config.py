@@ -130,6 +130,11 @@ class NeRFConfig:
     """depth is where transmittance first falls below this — 0.9, Evo-NeRF C.1"""
     depth_max_height_m: float = 0.35
     """density more than this above the work surface is ignored for depth, metres — 0.35 m, Evo-NeRF C.1"""
+    floater_gap_m: float = 0.05
+    """a region of the top-down heightmap standing higher than this floats when nowhere under it does a ray cast up
+    from the table meet a surface lower than this; it reads as no surface, metres — our choice: every object
+    stands on the table, fog need not (cpu preset's fits of `python -m bench.depth`, seeds 201-210: the lowest
+    underside of every fog region is 7-31 cm up, of every object 4.1 cm or less); 0 keeps floaters"""
     render_chunk_rays: int = 8192
     """rays per chunk when rendering whole images — our choice (memory bound only)"""
     early_stop_transmittance: float = 1e-4

@@ -18,6 +18,7 @@ from typing import Literal
 
 import numpy as np
 import torch
+from scipy import ndimage
 from torch import nn
 
 from configs import InputError
@@ -36,7 +37,7 @@ from evonerf.nerf.render import (
     transmittance_and_alpha,
 )
 
-__all__ = ["NeRFTrainer", "so3_exp"]
+__all__ = ["NeRFTrainer", "drop_floaters", "so3_exp"]
 
 log = logging.getLogger(__name__)
 
@@ -723,21 +724,48 @@ class NeRFTrainer:
 
         Rays start `depth_max_height_m` above the table (density above is ignored anyway) and step
         down by the smallest marching step (no cone growth for parallel rays) to the table plane: a
-        surface below the table is not one a gripper can reach, so it reads as no surface.
+        surface below the table is not one a gripper can reach, so it reads as no surface. Regions that
+        float (`floater_gap_m`, seen by rays cast up from the table) read as no surface too.
         """
         x, y = (np.asarray(a, dtype=np.float64) for a in grid_xy)
-        top = table_z_m + self.config.depth_max_height_m
-        o = np.stack([x.ravel(), y.ravel(), np.full(x.size, top)], -1)
-        d = np.tile([0.0, 0.0, -1.0], (x.size, 1))
-        boundaries = step_boundaries(0.0, self.config.depth_max_height_m, 0.0, self.dt_min, self.dt_min)
+        height = self._vertical_hits(x, y, table_z_m, up=False)
+        if self.config.floater_gap_m > 0:
+            height = drop_floaters(height, self._vertical_hits(x, y, table_z_m, up=True), self.config.floater_gap_m)
+        return height
+
+    def _vertical_hits(self, x: np.ndarray, y: np.ndarray, table_z_m: float, up: bool) -> np.ndarray:
+        """(H, W) float32 height above the table of the first surface met by vertical rays at (x, y), cast down
+        from `depth_max_height_m` or up from the table (from the top of its slab where the table is learned, not to
+        meet the table itself); NaN where they meet none."""
+        cfg = self.config
+        top = cfg.depth_max_height_m
+        start = (cfg.table_slab_m if cfg.table == "learned" else 0.0) if up else top
+        o = np.stack([x.ravel(), y.ravel(), np.full(x.size, table_z_m + start)], -1)
+        d = np.tile([0.0, 0.0, 1.0 if up else -1.0], (x.size, 1))
         out = self.render_rays(
             torch.as_tensor(o, dtype=torch.float32, device=self.device),
             torch.as_tensor(d, dtype=torch.float32, device=self.device),
-            boundaries,
+            step_boundaries(0.0, top - start if up else top, 0.0, self.dt_min, self.dt_min),
             table_z_m,
         )
-        height = top - out["distance"].cpu().numpy() - table_z_m
-        return height.reshape(x.shape).astype(np.float32)
+        distance = out["distance"].cpu().numpy().reshape(x.shape)
+        return (start + distance if up else top - distance).astype(np.float32)
+
+
+def drop_floaters(height_m: np.ndarray, underside_m: np.ndarray, gap_m: float) -> np.ndarray:
+    """A copy of a heightmap whose floating regions read as no surface (NaN).
+
+    A region is 8-connected pixels of `height_m` higher than `gap_m`; it floats when none of its pixels has an
+    `underside_m` (the first surface a ray cast up from the table meets, NaN = none) within `gap_m` of the table.
+    """
+    high = np.nan_to_num(height_m, nan=0.0) > gap_m
+    regions, n = ndimage.label(high, structure=np.ones((3, 3), dtype=bool))
+    held = np.zeros(n + 1, dtype=bool)
+    held[0] = True  # not a region: kept as it is
+    held[regions[high & (np.nan_to_num(underside_m, nan=np.inf) <= gap_m)]] = True
+    out = np.array(height_m, dtype=np.float32)
+    out[~held[regions]] = np.nan
+    return out
 
 
 def _scaled_gradient(x: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:

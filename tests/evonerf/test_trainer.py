@@ -85,6 +85,38 @@ def test_heightmap_is_top_down_height_above_the_table(fitted):
     assert np.nanmedian(centre) > SPHERE_RADIUS  # the sphere stands out of the table
 
 
+def test_heightmap_drops_what_floats_and_keeps_what_stands():
+    """Analytic density seen top-down: a box on the table, a cap on a thin stem (supported only under its middle) and
+    a box floating 20 cm up. Rays cast up from the table meet the floater's underside 20 cm up: it reads as no
+    surface, while the other two keep their heights."""
+
+    def inside(p, x, y, half, z0, z1):
+        return (abs(p[:, 0] - x) < half) & (abs(p[:, 1] - y) < half) & (p[:, 2] >= z0) & (p[:, 2] < z1)
+
+    def density(p, sh):
+        solid = inside(p, -0.08, 0.0, 0.03, 0.0, 0.08) | inside(p, 0.0, 0.08, 0.04, 0.12, 0.14)
+        solid |= inside(p, 0.0, 0.08, 0.006, 0.0, 0.12) | inside(p, 0.08, -0.06, 0.03, 0.2, 0.24)
+        return torch.where(solid, 200.0, 0.0), torch.full((len(p), 3), 0.5)
+
+    trainer = NeRFTrainer(SMALL, seed=0)
+    trainer.field.forward = density
+    trainer.grid.occupied[:] = True  # no frames: every cell may hold density
+    spec = HeightmapSpec(32, 0.01)
+    x, y = spec.pixel_centres_world()
+
+    def near(cx, cy, half):
+        return (abs(x - cx) < half) & (abs(y - cy) < half)
+
+    heights = trainer.render_heightmap((x, y))
+    np.testing.assert_allclose(heights[near(-0.08, 0.0, 0.02)], 0.08, atol=0.003)
+    np.testing.assert_allclose(heights[near(0.0, 0.08, 0.03)], 0.14, atol=0.003)  # the whole cap, not the stem alone
+    assert np.isnan(heights[near(0.08, -0.06, 0.03)]).all()
+    table = ~(near(-0.08, 0.0, 0.04) | near(0.0, 0.08, 0.05) | near(0.08, -0.06, 0.04))
+    np.testing.assert_array_equal(heights[table], 0.0)
+    trainer.config = dataclasses.replace(SMALL, floater_gap_m=0.0)
+    np.testing.assert_allclose(trainer.render_heightmap((x, y))[near(0.08, -0.06, 0.02)], 0.24, atol=0.003)
+
+
 def test_add_frame_rejects_a_wrong_image():
     trainer = NeRFTrainer(SMALL)
     camera = ring_cameras(2)[0]
