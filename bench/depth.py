@@ -3,9 +3,10 @@
 For each folder (rendered first with `evonerf scene render` when `--seeds` names scenes that are not
 there yet): the median |0.9-transmittance depth error| on object and on table pixels of the held-out
 views, the heightmap's median error over the objects' footprints, the fraction of the bare table
-where it finds a surface (floaters), and the fit's time. Options after `--` go to `evonerf nerf fit`
-and `evonerf scene render` as they are (`--nerf.tv-weight 0`, `--render.spp 64`), so each row of a
-comparison is one command.
+where it finds a surface (floaters), the fit's time, and whether the shipped Rad-Net's best grasp on
+that heightmap is centred on an object (`radnet_on_object`; over all folders, the share of them).
+Options after `--` go to `evonerf nerf fit` and `evonerf scene render` as they are
+(`--nerf.tv-weight 0`, `--render.spp 64`), so each row of a comparison is one command.
 
     .venv/bin/python -m bench.depth --seeds 101 102 103 104 105 --work runs/depth [-- --nerf.steps 1000]
     .venv/bin/python -m bench.depth --captures runs/s3 runs/s4
@@ -39,6 +40,31 @@ def _cli(argv: list[str]) -> None:
         code = main(argv)
     if code != 0:
         raise SystemExit(f"failed: evonerf {' '.join(argv)}")
+
+
+def _radnet_on_object(run: Path, folder: Path) -> float | None:
+    """1.0 if the shipped Rad-Net's best grasp on a fit's heightmap (with the fit's config) is centred within a
+    pixel of a true footprint, 0.0 if it lies off them or none is planned; None without the scene's meshes."""
+    import numpy as np
+
+    import configs
+    import radnet
+    from datasets.heightmap import FOOTPRINT_M, gt_heightmap
+    from datasets.scene import Scene
+    from evonerf.config import Config
+    from evonerf.planners.learned import RadNetPlanner
+    from radnet.heightmap import HeightmapSpec
+
+    if not (folder / "scene.json").is_file():
+        return None
+    config = configs.resolve(Config, run / "config.yaml")
+    spec = HeightmapSpec.from_config(config.heightmap)
+    grasps, _ = RadNetPlanner.from_config(radnet.load(), config).plan(np.load(run / "heightmap.npy"), spec)
+    if not grasps:
+        return 0.0
+    u, v = (int(round(float(a[0]))) for a in spec.world_to_pixel(np.array([grasps[0].x]), np.array([grasps[0].y])))
+    footprint = gt_heightmap(Scene.load(folder), spec, config.nerf.depth_max_height_m) > FOOTPRINT_M
+    return float(footprint[max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2].any())
 
 
 def _split(overrides: list[str], prefixes: tuple[str, ...]) -> list[str]:
@@ -77,15 +103,13 @@ def main() -> None:
         run = args.work / "fits" / args.tag / folder.name
         _cli(["nerf", "fit", str(folder), "--out", str(run), "--steps", str(args.steps), "--no-progress", *fit_options])
         metrics = json.loads((run / "metrics.json").read_text())
-        rows[str(folder)] = {k: metrics.get(k) for k in FIGURES}
+        rows[str(folder)] = {k: metrics.get(k) for k in FIGURES} | {"radnet_on_object": _radnet_on_object(run, folder)}
     known = {k: [r[k] for r in rows.values() if r[k] is not None] for k in FIGURES}
     median = {k: statistics.median(values) if values else None for k, values in known.items()}
-    print(
-        json.dumps(
-            {"tag": args.tag, "steps": args.steps, "overrides": args.overrides, "median": median, "scenes": rows},
-            indent=1,
-        )
-    )
+    aims = [r["radnet_on_object"] for r in rows.values() if r["radnet_on_object"] is not None]
+    summary = {"tag": args.tag, "steps": args.steps, "overrides": args.overrides, "median": median}
+    summary["radnet_on_object"] = sum(aims) / len(aims) if aims else None  # the share of scenes
+    print(json.dumps(summary | {"scenes": rows}, indent=1))
 
 
 if __name__ == "__main__":
