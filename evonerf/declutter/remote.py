@@ -91,7 +91,7 @@ class ServicePlanner:
         grasps = ([plan.best] if plan.best is not None else []) if self.judge else plan.grasps
         return [g.table for g in grasps], np.array([g.confidence for g in grasps], dtype=np.float32)
 
-    def heatmap(self, heightmap_m: np.ndarray) -> np.ndarray:
+    def heatmap(self, heightmap_m: np.ndarray, spec) -> np.ndarray:
         if heightmap_m is not self.perception.heightmap_m or self.perception.heatmap_m is None:
             raise InputError("ServicePlanner has Rad-Net's heatmap only of the heightmap the service just served")
         return self.perception.heatmap_m

@@ -35,8 +35,9 @@ TINY = {
     "heightmap": {"size_px": 32, "metres_per_px": 0.018},
     "radnet": LOOP_TINY["radnet"],
     # the sparsity these 40 steps on 4 views were written for: at the cpu preset's lighter one the untrained net's fresh
-    # plan on this tiny 32² heightmap came out empty (no top-down fit valid), which three tests need a grasp of
-    "nerf": {**LOOP_TINY["nerf"], "sparsity_weight": 0.003},
+    # plan on this tiny 32² heightmap came out empty (no top-down fit valid), which three tests need a grasp of; and
+    # floaters kept: the fits that plan stand on fog columns 0.25-0.3 m up (the floater rule has its own test)
+    "nerf": {**LOOP_TINY["nerf"], "sparsity_weight": 0.003, "floater_gap_m": 0.0},
     "planner": {"min_confidence": 0.0},
     "service": {"plan_every_steps": 4, "checkpoint_every_s": 0.2, "max_upload_bytes": 400_000, "change_frames": 2},
 }
