@@ -729,8 +729,13 @@ class NeRFTrainer:
         """
         x, y = (np.asarray(a, dtype=np.float64) for a in grid_xy)
         height = self._vertical_hits(x, y, table_z_m, up=False)
-        if self.config.floater_gap_m > 0:
-            height = drop_floaters(height, self._vertical_hits(x, y, table_z_m, up=True), self.config.floater_gap_m)
+        gap = self.config.floater_gap_m
+        if gap > 0:  # rays cast up only where a region stands: no other pixel can float or hold one
+            high = np.nan_to_num(height, nan=0.0) > gap
+            underside = np.full(height.shape, np.nan, dtype=np.float32)
+            if high.any():
+                underside[high] = self._vertical_hits(x[high], y[high], table_z_m, up=True)
+            height = drop_floaters(height, underside, gap)
         return height
 
     def _vertical_hits(self, x: np.ndarray, y: np.ndarray, table_z_m: float, up: bool) -> np.ndarray:

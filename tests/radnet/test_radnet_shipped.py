@@ -32,8 +32,6 @@ def test_shipped_radnet_is_confident_on_a_lone_upright_glass(shipped, kind, xy):
 
 def test_shipped_radnet_leaves_a_speck_of_fog_and_keeps_the_glass(shipped):
     """A NeRF floater a few pixels wide tempts the net (it plans on it when specks are kept); dropped, it is gone."""
-    import dataclasses
-
     from radnet import PredictConfig
 
     mesh = make_glassware("tumbler", np.random.default_rng(0))
@@ -46,7 +44,7 @@ def test_shipped_radnet_leaves_a_speck_of_fog_and_keeps_the_glass(shipped):
     def near_speck(grasps):
         return [g.confidence for g in grasps if np.hypot(g.x - speck_x[0], g.y - speck_y[0]) < 0.02]
 
-    kept = dataclasses.replace(PredictConfig(), object_min_area_m2=0.0)
+    kept = PredictConfig(object_min_area_m2=0.0)
     assert max(near_speck(radnet.predict(shipped, heightmap, SPEC.metres_per_px, k=10, config=kept))) > 0.9  # 0.93
     grasps = radnet.predict(shipped, heightmap, SPEC.metres_per_px, k=10)
     assert grasps and not near_speck(grasps)
