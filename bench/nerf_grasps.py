@@ -1,0 +1,138 @@
+"""Rad-Net's grasps on NeRF fits, executed in the simulator: the loop's grasp step without its NeRF training.
+
+For each fit folder (`bench.depth` writes them: `WORK/fits/TAG/NAME`, its scene in `WORK/scenes/NAME`),
+the heightmap is rendered again from the saved `field.pt` under today's rules, the shipped Rad-Net (or
+`--checkpoint`) plans on it with the fit's config, and each of its `--k` best grasps is executed in a fresh
+simulator holding the scene's objects (pre-grasp, approach, close, lift). The same planner on the scene's
+ground-truth heightmap is the control. What each grasp's open jaws span is read off both heightmaps:
+`on_fog` where no true surface stands there (the NeRF's alone), `glass_read_low` where the true surface
+stands more than `LOW_M` above the NeRF's, `on_glass` otherwise. Prints one JSON object: per heightmap
+source, grasps executed and lifted, the simulator's reasons by span class; per fit, every grasp. About 2 s
+a grasp on 2 cores.
+
+    .venv/bin/python -m bench.nerf_grasps --work runs/depth --tags default [--k 3] [--checkpoint CKPT] \
+        [-- --grasps.fit.clearance-m 0.01]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+LOW_M = 0.02
+"""a true surface this far above the NeRF's in the jaws' span is glass the NeRF reads low (seen through), metres"""
+
+
+SPANS = ("on_glass", "glass_read_low", "on_fog")
+"""what the open jaws span, by the two heightmaps (see the module's text)"""
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """`--section.key value` pairs as nested config data."""
+    import configs
+
+    if len(pairs) % 2:
+        raise SystemExit(f"options after -- come in pairs, got {pairs}")
+    items = [f"{flag.lstrip('-').replace('-', '_')}={value}" for flag, value in zip(pairs[::2], pairs[1::2])]
+    return configs.parse_overrides(items)
+
+
+def _span(grasp, spec, height: np.ndarray) -> float:
+    """The highest point of `height` (NaN: table) on the open jaws' line through the grasp centre, metres."""
+    reach = grasp.width / 2 + 0.01
+    s = np.linspace(-reach, reach, 41)
+    u, v = spec.world_to_pixel(grasp.x + s * np.cos(grasp.theta), grasp.y + s * np.sin(grasp.theta))
+    h, w = height.shape
+    u, v = np.clip(np.round(u).astype(int), 0, w - 1), np.clip(np.round(v).astype(int), 0, h - 1)
+    return float(np.nan_to_num(height[v, u], nan=0.0).max())
+
+
+def _execute(scene, grasps, heightmap, truth, spec, config) -> list[dict]:
+    from datasets.heightmap import FOOTPRINT_M
+    from evonerf.sim import World
+
+    rows = []
+    for grasp in grasps:
+        with World.from_scene(scene, config.sim, config.grasps.gripper) as world:
+            outcome = world.execute_grasp(grasp)
+        true_m, read_m = _span(grasp, spec, truth), _span(grasp, spec, heightmap)
+        span = "on_fog" if true_m <= FOOTPRINT_M else "glass_read_low" if true_m - read_m > LOW_M else "on_glass"
+        rows.append(
+            dict(
+                confidence=round(grasp.confidence, 3),
+                z_m=round(grasp.z, 4),
+                width_m=round(grasp.width, 4),
+                reason=outcome.reason,
+                span=span,
+                span_true_m=round(true_m, 4),
+                span_read_m=round(read_m, 4),
+            )
+        )
+    return rows
+
+
+def _fit(fit: Path, scene_dir: Path, k: int, overrides: dict, net) -> dict:
+    import torch
+
+    import configs
+    from datasets.heightmap import gt_heightmap
+    from datasets.scene import Scene
+    from evonerf.config import Config
+    from evonerf.nerf.config import NeRFConfig
+    from evonerf.nerf.trainer import NeRFTrainer
+    from evonerf.planners.learned import RadNetPlanner
+    from radnet.heightmap import HeightmapSpec
+
+    config = configs.resolve(Config, fit / "config.yaml", overrides)
+    spec = HeightmapSpec.from_config(config.heightmap)
+    trainer = NeRFTrainer.load_field(fit / "field.pt")
+    trainer.config = configs.from_dict(
+        NeRFConfig, configs.merge(configs.to_dict(trainer.config), overrides.get("nerf", {}))
+    )
+    scene = Scene.load(scene_dir)
+    truth = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
+    planner = RadNetPlanner.from_config(net, config)
+    with torch.no_grad():
+        heightmaps = {"nerf": trainer.render_heightmap(spec.pixel_centres_world()), "gt": truth}
+        return {
+            source: _execute(scene, planner.plan(h, spec)[0][:k], h, truth, spec, config)
+            for source, h in heightmaps.items()
+        }
+
+
+def main() -> None:
+    import radnet
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=Path("runs/depth"), help="bench.depth's folder of scenes and fits")
+    parser.add_argument("--tags", nargs="+", default=["default"], help="bench.depth tags whose fits to read")
+    parser.add_argument("--k", type=int, default=3, help="best grasps executed per heightmap")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="Rad-Net checkpoint (default: the shipped one)")
+    parser.add_argument("overrides", nargs="*", help="after --: config options, e.g. --grasps.fit.clearance-m 0.01")
+    args = parser.parse_args()
+    overrides = _overrides(args.overrides)
+    fits = [fit for tag in args.tags for fit in sorted((args.work / "fits" / tag).glob("*/field.pt"))]
+    if not fits:
+        parser.error(f"no fits (field.pt) under {args.work}/fits/{{{','.join(args.tags)}}}/")
+    net = radnet.load(args.checkpoint)
+    rows = {str(f.parent): _fit(f.parent, args.work / "scenes" / f.parent.name, args.k, overrides, net) for f in fits}
+    summary = {}
+    for source in ("nerf", "gt"):
+        grasps = [g for fit in rows.values() for g in fit[source]]
+        spans = {span: Counter(g["reason"] for g in grasps if g["span"] == span) for span in SPANS}
+        summary[source] = dict(
+            executed=len(grasps),
+            lifted=sum(g["reason"] == "success" for g in grasps),
+            fits_planning_nothing=sum(not fit[source] for fit in rows.values()),
+            reasons=dict(Counter(g["reason"] for g in grasps)),
+            spans={span: dict(reasons) for span, reasons in spans.items()},
+        )
+    print(json.dumps({"k": args.k, "overrides": args.overrides, "summary": summary, "fits": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
