@@ -48,6 +48,9 @@ class TrainConfig:
     """chance that an artifact-augmented heightmap loses its thin glass rims — our choice"""
     rotation_loss_weight: float = 1.0
     """weight of the rotation loss against the location loss — our choice"""
+    init_checkpoint: str = ""
+    """Rad-Net checkpoint whose weights a new run starts from, to fine-tune it (e.g. the shipped net on NeRF
+    heightmaps); its architecture must be `radnet`'s; empty: random weights. A resumed run ignores it"""
     heightmap_key: str = "heightmap_nerf"
     """scene array the nets read: heightmap_nerf (what the robot sees) or heightmap_gt — DESIGN.md dataset format"""
     train_split: str = "train"

@@ -28,6 +28,7 @@ import radnet
 from configs import InputError
 from radnet.heightmap import HeightmapSpec
 from radnet.inference import predict, predict_maps
+from radnet.model import weights_state
 from train.calibration import (
     draw_reliability,
     draw_threshold_curve,
@@ -115,6 +116,8 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
         deterministic=False,
     )
     resume = _resumable(out / "checkpoints" / "last.ckpt", config.radnet)
+    if tc.init_checkpoint and resume is None:
+        _initialise(module, tc.init_checkpoint, config.radnet)
     start = time.perf_counter()
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
     wall_s = time.perf_counter() - start
@@ -164,6 +167,16 @@ def _resumable(last: Path, net_config) -> str | None:
         raise InputError(f"{last} is a run of another Rad-Net architecture; use a new --out")
     log.info("resuming from %s (epoch %d done)", last, saved.get("epoch", -1) + 1)
     return str(last)
+
+
+def _initialise(module: RadNetModule, checkpoint: str, net_config) -> None:
+    """Start `module`'s net from a checkpoint's weights (`train.init_checkpoint`)."""
+    start = radnet.load(checkpoint)
+    if start.config != net_config:
+        raise InputError(f"train.init_checkpoint {checkpoint} is a Rad-Net of another architecture than radnet's")
+    module.net.train()  # the keys of the stored weights: no cached filters
+    module.net.load_state_dict(weights_state(start.train()))
+    log.info("starting from the weights of %s", checkpoint)
 
 
 def accelerator(config) -> str:

@@ -176,6 +176,32 @@ def test_targets_take_the_best_label():
     assert table[4, 4, 4] == pytest.approx(0.9) and table[6, 3, 4] == 0.0
 
 
+def test_a_run_can_start_from_a_checkpoints_weights(tmp_path):
+    """`train.init_checkpoint`: at lr 0 the run's parameters are the checkpoint's, not its own seed's (batch-norm
+    statistics move with the data at any rate); another architecture is refused."""
+    import radnet
+    from radnet.model import RadNetConfig, save
+    from train.fit import fit
+
+    dataset = write_fixture_dataset(tmp_path / "data", n_train=4, n_val=2, seed=2)
+    torch.manual_seed(5)
+    start = save(radnet.RadNet(configs.from_dict(RadNetConfig, TINY["radnet"])), tmp_path / "start.ckpt")
+    frozen = configs.merge(TINY, {"train": {"epochs": 1, "lr": 0.0, "n_pictures": 0}})
+
+    def run(out, init):
+        config = configs.from_dict(Config, configs.merge(frozen, {"train": {"init_checkpoint": init}}))
+        fit(config, dataset, tmp_path / out, preset="test", progress=False)
+        return dict(radnet.load(tmp_path / out / "checkpoints" / "last.ckpt").named_parameters())
+
+    expected = dict(radnet.load(start).named_parameters())
+    started, fresh = run("started", str(start)), run("fresh", "")
+    assert all(torch.equal(started[k], expected[k]) for k in expected)
+    assert not all(torch.equal(fresh[k], expected[k]) for k in expected)
+    other = configs.merge(frozen, {"radnet": {"patch_px": 24}, "train": {"init_checkpoint": str(start)}})
+    with pytest.raises(InputError, match="another architecture"):
+        fit(configs.from_dict(Config, other), dataset, tmp_path / "other", preset="test", progress=False)
+
+
 def test_validation_can_read_another_folder_and_heightmap(dataset, tmp_path):
     """Train on one dataset's heightmap_gt, validate on another dataset's heightmap_nerf (its test split)."""
     from train.data import RadNetDataModule
