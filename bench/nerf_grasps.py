@@ -1,14 +1,17 @@
 """Rad-Net's grasps on NeRF fits, executed in the simulator: the loop's grasp step without its NeRF training.
 
 For each fit folder (`bench.depth` writes them: `WORK/fits/TAG/NAME`, its scene in `WORK/scenes/NAME`),
-the heightmap is rendered again from the saved `field.pt` under today's rules, the shipped Rad-Net (or
-`--checkpoint`) plans on it with the fit's config, and each of its `--k` best grasps is executed in a fresh
-simulator holding the scene's objects (pre-grasp, approach, close, lift). The same planner on the scene's
-ground-truth heightmap is the control. What each grasp's open jaws span is read off both heightmaps:
-`on_fog` where no true surface stands there (the NeRF's alone), `glass_read_low` where the true surface
-stands more than `LOW_M` above the NeRF's, `on_glass` otherwise. Prints one JSON object: per heightmap
-source, grasps executed and lifted, the simulator's reasons by span class; per fit, every grasp. About 2 s
-a grasp on 2 cores.
+the heightmap is rendered again from the saved `field.pt` under today's rules, and two planners plan on it
+with the fit's config: `radnet`, the shipped Rad-Net (or `--checkpoint`), and `labels`, the scene's best
+ground-truth labels fitted to the same heightmap at whatever height the fit finds — the locations and angles
+a perfect Rad-Net would pick, the bound a net trained on NeRF depth can reach. Each planner's `--k` best
+grasps are executed in a fresh simulator holding the scene's objects (pre-grasp, approach, close, lift).
+Both planners on the scene's ground-truth heightmap are the control. What each grasp's open jaws span is
+read off both heightmaps: `on_fog` where no true surface stands there (the NeRF's alone),
+`glass_read_low` where the true surface stands more than `LOW_M` above the NeRF's, `on_glass` otherwise.
+Prints one JSON object: per planner and heightmap, grasps executed and lifted and the simulator's reasons
+by span class; per fit, every grasp. About 2 s a grasp on 2 cores, and the labels of objects not yet in
+`--label-cache`.
 
     .venv/bin/python -m bench.nerf_grasps --work runs/depth --tags default [--k 3] [--checkpoint CKPT] \
         [-- --grasps.fit.clearance-m 0.01]
@@ -75,7 +78,7 @@ def _execute(scene, grasps, heightmap, truth, spec, config) -> list[dict]:
     return rows
 
 
-def _fit(fit: Path, scene_dir: Path, k: int, overrides: dict, net) -> dict:
+def _fit(fit: Path, scene_dir: Path, k: int, overrides: dict, net, store) -> dict:
     import torch
 
     import configs
@@ -84,6 +87,7 @@ def _fit(fit: Path, scene_dir: Path, k: int, overrides: dict, net) -> dict:
     from evonerf.config import Config
     from evonerf.nerf.config import NeRFConfig
     from evonerf.nerf.trainer import NeRFTrainer
+    from evonerf.planners.label import LabelPlanner
     from evonerf.planners.learned import RadNetPlanner
     from radnet.heightmap import HeightmapSpec
 
@@ -95,23 +99,31 @@ def _fit(fit: Path, scene_dir: Path, k: int, overrides: dict, net) -> dict:
     )
     scene = Scene.load(scene_dir)
     truth = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
-    planner = RadNetPlanner.from_config(net, config)
+    planners = {
+        "radnet": RadNetPlanner.from_config(net, config),
+        "labels": LabelPlanner(store, lambda: scene, k, config.grasps.min_quality, fit_tolerance_m=None),
+    }
     with torch.no_grad():
         heightmaps = {"nerf": trainer.render_heightmap(spec.pixel_centres_world()), "gt": truth}
         return {
-            source: _execute(scene, planner.plan(h, spec)[0][:k], h, truth, spec, config)
+            f"{name}_{source}": _execute(scene, planner.plan(h, spec)[0][:k], h, truth, spec, config)
+            for name, planner in planners.items()
             for source, h in heightmaps.items()
         }
 
 
 def main() -> None:
+    import configs
     import radnet
+    from datasets.library import TopDownLabels
+    from evonerf.config import Config
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("runs/depth"), help="bench.depth's folder of scenes and fits")
     parser.add_argument("--tags", nargs="+", default=["default"], help="bench.depth tags whose fits to read")
     parser.add_argument("--k", type=int, default=3, help="best grasps executed per heightmap")
     parser.add_argument("--checkpoint", type=Path, default=None, help="Rad-Net checkpoint (default: the shipped one)")
+    parser.add_argument("--label-cache", type=Path, default=Path("runs/labels"), help="where labels are kept")
     parser.add_argument("overrides", nargs="*", help="after --: config options, e.g. --grasps.fit.clearance-m 0.01")
     args = parser.parse_args()
     overrides = _overrides(args.overrides)
@@ -119,9 +131,12 @@ def main() -> None:
     if not fits:
         parser.error(f"no fits (field.pt) under {args.work}/fits/{{{','.join(args.tags)}}}/")
     net = radnet.load(args.checkpoint)
-    rows = {str(f.parent): _fit(f.parent, args.work / "scenes" / f.parent.name, args.k, overrides, net) for f in fits}
+    config = configs.resolve(Config, "cpu", overrides)
+    store = TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.seed, args.label_cache)
+    scenes = args.work / "scenes"
+    rows = {str(f.parent): _fit(f.parent, scenes / f.parent.name, args.k, overrides, net, store) for f in fits}
     summary = {}
-    for source in ("nerf", "gt"):
+    for source in rows[str(fits[0].parent)]:
         grasps = [g for fit in rows.values() for g in fit[source]]
         spans = {span: Counter(g["reason"] for g in grasps if g["span"] == span) for span in SPANS}
         summary[source] = dict(

@@ -34,11 +34,21 @@ class LabelPlanner:
         k: grasps returned at most.
         min_quality: labels below this robust quality are not planned.
         nms_radius_m: no two returned grasps have centres closer than this.
+        fit_tolerance_m: a label is planned only if its fit puts the pads within this of its label; None: at
+            whatever height the fit finds (a perfect location and angle net on that heightmap).
     """
 
-    def __init__(self, labels: TopDownLabels, scene, k: int = 5, min_quality: float = 0.5, nms_radius_m: float = 0.02):
+    def __init__(
+        self,
+        labels: TopDownLabels,
+        scene,
+        k: int = 5,
+        min_quality: float = 0.5,
+        nms_radius_m: float = 0.02,
+        fit_tolerance_m: float | None = _FIT_TOLERANCE_M,
+    ):
         self.store, self.scene, self.k = labels, scene, k
-        self.min_quality, self.nms_radius_m = min_quality, nms_radius_m
+        self.min_quality, self.nms_radius_m, self.fit_tolerance_m = min_quality, nms_radius_m, fit_tolerance_m
 
     def plan(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> tuple[list[TopDownGrasp], np.ndarray]:
         """The best labels of the objects now on the table, fitted to `heightmap_m` (see `Planner.plan`)."""
@@ -52,7 +62,9 @@ class LabelPlanner:
         u, v = spec.world_to_pixel(labels.centers[:, 0], labels.centers[:, 1])
         theta = np.arctan2(labels.axes[:, 1], labels.axes[:, 0])
         fitted = fit_top_down(spec.check(heightmap_m), spec, u, v, theta, config.gripper, config.fit)
-        keep = fitted.valid & (np.abs(fitted.z - labels.centers[:, 2]) <= _FIT_TOLERANCE_M)
+        keep = fitted.valid
+        if self.fit_tolerance_m is not None:
+            keep &= np.abs(fitted.z - labels.centers[:, 2]) <= self.fit_tolerance_m
         grasps: list[TopDownGrasp] = []
         for i in np.nonzero(keep)[0]:
             grasp = fitted.grasp(i, found.quality[order[i]])

@@ -77,3 +77,17 @@ def test_an_upside_down_tumbler_has_no_top_down_label(tumbler_scene):
     store = TopDownLabels(config, SPEC.metres_per_px, seed=0)
     assert coverage(store, scene, config.min_quality) == {1: False}
     assert LabelPlanner(store, lambda: scene).plan(gt_heightmap(scene, SPEC), SPEC)[0] == []
+
+
+def test_labels_fitted_at_any_height_follow_a_heightmap_that_reads_low(tumbler_scene):
+    """On a heightmap reading the tumbler 2 cm low (NeRF depth of clear glass), labels held to their labelled
+    height plan nothing; with `fit_tolerance_m=None` they are planned where the fit puts them, 2 cm lower."""
+    config = GraspConfig(n_grasps_per_pose=80)
+    store = TopDownLabels(config, SPEC.metres_per_px, seed=0)
+    truth = gt_heightmap(tumbler_scene, SPEC)
+    low = np.clip(truth - 0.02, 0.0, None)
+    assert LabelPlanner(store, lambda: tumbler_scene).plan(low, SPEC)[0] == []
+    as_labelled = LabelPlanner(store, lambda: tumbler_scene, k=1).plan(truth, SPEC)[0]
+    anywhere = LabelPlanner(store, lambda: tumbler_scene, k=1, fit_tolerance_m=None).plan(low, SPEC)[0]
+    assert as_labelled and anywhere
+    assert anywhere[0].z == pytest.approx(as_labelled[0].z - 0.02, abs=0.0045)
