@@ -70,6 +70,8 @@ def _execute(scene, grasps, heightmap, truth, spec, config) -> list[dict]:
                 z_m=round(grasp.z, 4),
                 width_m=round(grasp.width, 4),
                 reason=outcome.reason,
+                collided_with=outcome.collided_with,
+                collision_z_m=outcome.collision_z_m,
                 span=span,
                 span_true_m=round(true_m, 4),
                 span_read_m=round(read_m, 4),

@@ -232,6 +232,8 @@ def run_round(
                     success=bool(outcome.success),
                     reason=outcome.reason,
                 )
+                if outcome.collided_with is not None:
+                    record.update(collided_with=outcome.collided_with, collision_z_m=outcome.collision_z_m)
             else:
                 record.update(
                     object_id=None, object_kind=None, object_covered=None, grasp=None, confidence=0.0, success=False

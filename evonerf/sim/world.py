@@ -53,6 +53,10 @@ class GraspOutcome:
     """jaw opening after closing (about 0 when the fingers met), metres; None when it never closed"""
     sim_seconds: float
     """simulated time the attempt took, including the settling after it, seconds"""
+    collided_with: str | None = None
+    """on a collision, what the hand met highest: "table" or "object N" (N its scene id); else None"""
+    collision_z_m: float | None = None
+    """on a collision, the height of that contact above the table, metres; else None"""
 
 
 def _check_pose(T: np.ndarray) -> np.ndarray:
@@ -204,11 +208,11 @@ class World:
         T_world_pregrasp[:3, 3] -= c.pregrasp_distance_m * T_world_grasp[:3, 2]
         self.gripper.teleport(T_world_pregrasp, opening)
         others = [self.table] + [b.uid for b in self.bodies.values()]
-        held, closed, reason = None, None, "success"
+        held, closed, reason, collision = None, None, "success", (None, None)
         if self.gripper.penetrates(others):
-            reason = "pregrasp_collision"
+            reason, collision = "pregrasp_collision", self._highest_contact()
         elif not self.move_hand(T_world_grasp, abort_on_contact=True):
-            reason = "approach_collision"
+            reason, collision = "approach_collision", self._highest_contact()
         else:
             heights = {object_id: b.centre_world()[2] for object_id, b in self.bodies.items()}
             self.gripper.close()
@@ -235,9 +239,22 @@ class World:
         self.step_for(c.close_s if not success and closed is not None else 0.0)
         self.gripper.teleport(self._T_world_park, max_width)
         self.step_for(c.settle_s)
-        outcome = GraspOutcome(success, reason, held, closed, (self.steps - start) * c.timestep_s)
+        outcome = GraspOutcome(success, reason, held, closed, (self.steps - start) * c.timestep_s, *collision)
         log.debug("grasp at %s: %s", np.round(T_world_grasp[:3, 3], 4).tolist(), outcome)
         return outcome
+
+    def _highest_contact(self) -> tuple[str | None, float | None]:
+        """What the hand touches or overlaps now, highest first: ("table" or "object N", its height), metres."""
+        names = {self.table: "table"} | {b.uid: f"object {object_id}" for object_id, b in self.bodies.items()}
+        points = [
+            (point[6][2], names[uid])  # the point on the other body
+            for uid in names
+            for point in self.client.getClosestPoints(self.gripper.uid, uid, distance=0.0)
+        ]
+        if not points:
+            return None, None
+        z, name = max(points)
+        return name, round(float(z), 4)
 
     def _between_fingers(self) -> int | None:
         """The scene id of an object both fingers touch, if any (the lowest id if several)."""

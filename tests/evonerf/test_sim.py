@@ -59,6 +59,7 @@ def test_top_down_grasp_at_box_centre_lifts_and_removes_it(config, turn):
     with World.from_scene(_box_scene(), config) as world:
         outcome = world.execute_grasp(_box_grasp(turn=turn))
         assert outcome.success and outcome.reason == "success" and outcome.object_id == 1
+        assert outcome.collided_with is None and outcome.collision_z_m is None
         assert outcome.closed_width_m == pytest.approx(BOX_SIZE[0], abs=0.002)  # the fingers stopped on the box
         assert world.object_poses() == {}
         assert outcome.sim_seconds > config.close_s + config.hold_s
@@ -114,7 +115,16 @@ def test_grasp_onto_box_top_is_a_collision(config):
     with World.from_scene(_box_scene(), config) as world:
         outcome = world.execute_grasp(_box_grasp(turn=math.pi / 4))
         assert not outcome.success and outcome.reason == "approach_collision"
+        assert outcome.collided_with == "object 1"  # what it met, and where: the box's top face
+        assert outcome.collision_z_m == pytest.approx(BOX_SIZE[2], abs=0.003)
         assert 1 in world.object_poses()
+
+
+def test_a_grasp_below_the_table_meets_the_table_on_the_approach(config):
+    with World.from_scene(_box_scene(), config) as world:
+        outcome = world.execute_grasp(TopDownGrasp(-0.15, -0.15, -0.01, 0.0, 0.02, 1.0))
+    assert outcome.reason == "approach_collision" and outcome.collided_with == "table"
+    assert outcome.collision_z_m == pytest.approx(0.0, abs=0.002)
 
 
 def test_matrix_grasp_along_plus_z_matches_top_down_grasp(config):
