@@ -1,4 +1,4 @@
-"""Rad-Net's grasps on NeRF fits, executed in the simulator: the loop's grasp step without its NeRF training.
+"""Grasps planned on saved NeRF fits, executed in the simulator: the loop's grasp step without its NeRF training.
 
 For each fit folder (`bench.depth` writes them: `WORK/fits/TAG/NAME`, its scene in `WORK/scenes/NAME`),
 the heightmap is rendered again from the saved `field.pt` under today's rules, and two planners plan on it
