@@ -24,12 +24,13 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
-def fit_platt(logits: np.ndarray, success: np.ndarray, steps: int = 50) -> tuple[float, float]:
-    """(a, b) of sigmoid(a · logit + b) maximising the likelihood of `success`, by Newton's method.
+def fit_platt(logits: np.ndarray, success: np.ndarray, steps: int = 100) -> tuple[float, float]:
+    """(a, b) of sigmoid(a · logit + b) maximising the likelihood of `success`, by damped Newton steps.
 
-    Platt's smoothed targets ((n₊ + 1) / (n₊ + 2) and 1 / (n₋ + 2)) keep the fit finite when the scenes are
-    separable. A fit that would reverse the ranking (a ≤ 0: the logits carry no signal) gives a = 0: one
-    constant confidence, the success rate.
+    Platt's smoothed targets ((n₊ + 1) / (n₊ + 2) and 1 / (n₋ + 2)) keep the optimum finite when the scenes
+    are separable; each Newton step is halved until the loss falls, since from a = 1 on saturated logits a
+    full step overshoots without end. A fit that would reverse the ranking (a ≤ 0: the logits carry no
+    signal) gives a = 0: one constant confidence, the success rate.
     """
     z = np.asarray(logits, dtype=np.float64)
     y = np.asarray(success, dtype=bool)
@@ -38,13 +39,22 @@ def fit_platt(logits: np.ndarray, success: np.ndarray, steps: int = 50) -> tuple
     positives, negatives = int(y.sum()), int((~y).sum())
     target = np.where(y, (positives + 1) / (positives + 2), 1 / (negatives + 2))
     X = np.stack([z, np.ones_like(z)], axis=1)
+
+    def loss(w: np.ndarray) -> float:  # cross-entropy against the smoothed targets, stable for any logit
+        s = X @ w
+        return float(np.sum(target * np.logaddexp(0.0, -s) + (1 - target) * np.logaddexp(0.0, s)))
+
     w = np.array([1.0, 0.0])
+    current = loss(w)
     for _ in range(steps):
         p = _sigmoid(X @ w)
         gradient = X.T @ (p - target)
         hessian = (X * (p * (1 - p))[:, None]).T @ X + 1e-9 * np.eye(2)
         step = np.linalg.solve(hessian, gradient)
+        while loss(w - step) > current and np.abs(step).max() > 1e-12:
+            step = step / 2
         w -= step
+        current = loss(w)
         if np.abs(step).max() < 1e-10:
             break
     if w[0] <= 0:

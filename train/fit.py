@@ -211,6 +211,12 @@ def _calibrate(module: RadNetModule, tc, out: Path) -> dict[str, float]:
     logit, success = arrays["logit"][seen], arrays["quality"][seen] >= tc.success_quality
     before = module.net.confidence(torch.from_numpy(logit)).numpy()
     module.net.calibration = fit_platt(logit, success)
+    if module.net.calibration[0] == 0.0:
+        log.warning(
+            "the confidence carries no signal on the %d validation scenes: radnet.ckpt gives every grasp %.2f",
+            len(logit),
+            float(module.net.confidence(torch.zeros(1))[0]),
+        )
     after = module.net.confidence(torch.from_numpy(logit)).numpy()
     radnet.save(module.net, out / "checkpoints" / "radnet.ckpt")
     curves = {"raw": before, "calibrated (in-sample)": after}

@@ -235,6 +235,20 @@ def test_platt_scaling_recovers_a_known_calibration_and_lowers_the_error():
     assert scale == 0.0 and 1 / (1 + np.exp(-bias)) == pytest.approx(success.mean(), abs=0.01)
 
 
+def test_platt_scaling_stays_finite_on_saturated_logits_that_separate_the_scenes():
+    from train.calibration import fit_platt
+
+    rng = np.random.default_rng(3)
+    logits = np.concatenate([rng.uniform(5, 40, 20), rng.uniform(-40, -5, 20)])  # a net sure of every scene
+    success = np.arange(40) < 20
+    scale, bias = fit_platt(logits, success)
+    assert 0.0 < scale < 1.0 and abs(bias) < 1.0
+    # at the smoothed likelihood's optimum its gradient vanishes: Σ (p − t) = Σ z (p − t) = 0
+    p = 1 / (1 + np.exp(-(scale * logits + bias)))
+    target = np.where(success, 21 / 22, 1 / 22)
+    np.testing.assert_allclose([np.sum(p - target), np.sum(logits * (p - target))], 0.0, atol=1e-6)
+
+
 def test_nerf_artifacts_haze_the_table_hole_objects_and_lose_thin_rims():
     h = np.zeros((64, 64), dtype=np.float32)
     h[10:30, 10:30] = 0.08  # a solid block
