@@ -97,6 +97,8 @@ def fit(config, data: str | Path, out: str | Path, preset: str = "", progress: b
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     tc = config.train
+    if not tc.val_data and tc.val_split == tc.train_split:
+        log.warning("validating on the training split: the best checkpoint and the calibration are in-sample")
     module = RadNetModule(config.radnet, tc, seed=config.seed, predict_config=config.predict)
     datamodule = RadNetDataModule(data, tc, module.net.bins, module.net.multiple_px, seed=config.seed)
     checkpoints, last = checkpoint_callbacks(out)
