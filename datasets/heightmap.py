@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from datasets.scene import Scene
+from datasets.scene import Scene, resting_side
 from radnet.heightmap import HeightmapSpec
 
-__all__ = ["gt_heightmap", "mesh_heightmap", "footprint_error", "floater_fraction"]
+__all__ = ["gt_heightmap", "mesh_heightmap", "footprint_error", "floater_fraction", "object_errors"]
 
 FOOTPRINT_M = 0.002
 """a heightmap pixel whose true height exceeds this is on an object's footprint, metres"""
@@ -55,3 +55,32 @@ def floater_fraction(heightmap: np.ndarray, truth: np.ndarray) -> float | None:
     if not table.any():
         return None
     return float((np.nan_to_num(heightmap, nan=0.0)[table] > FLOATER_M).mean())
+
+
+def object_errors(heightmap: np.ndarray, scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> list[dict]:
+    """The heightmap's error over each object's own footprint (the pixels where it is the highest true surface).
+
+    One record per object that shows from above: its id, kind, how it rests (`resting_side`), footprint pixels, and the
+    median signed and absolute error there, metres (negative: the heightmap reads lower, NaN as the bare table) —
+    which objects a footprint figure stands on: an upside-down glass's thin bottom read as table, an upright one filled.
+    """
+    found = np.nan_to_num(heightmap, nan=0.0)
+    own = [mesh_heightmap(o.world_mesh(), spec, ceiling_m) for o in scene.objects]
+    top = np.max(own, axis=0) if own else None
+    records = []
+    for o, height in zip(scene.objects, own, strict=True):
+        footprint = (height > FOOTPRINT_M) & (height >= top)
+        if not footprint.any():
+            continue
+        error = (found - height)[footprint]
+        records.append(
+            {
+                "object_id": o.object_id,
+                "kind": o.kind,
+                "resting": resting_side(o.T_world_obj),
+                "footprint_px": int(footprint.sum()),
+                "median_error_m": float(np.median(error)),
+                "median_abs_error_m": float(np.median(np.abs(error))),
+            }
+        )
+    return records

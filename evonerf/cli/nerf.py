@@ -149,14 +149,16 @@ def run(args: argparse.Namespace, config: Config) -> None:
     heightmap = trainer.render_heightmap(spec.pixel_centres_world())
     np.save(args.out / "heightmap.npy", heightmap)
     panels = [("heightmap (m above table)", heightmap)]
-    heightmap_err = floaters = None
+    heightmap_err = floaters = objects = None
     if (args.scene_dir / "scene.json").is_file():  # a simulated capture: its meshes give the true heights
-        from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap
+        from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap, object_errors
         from datasets.scene import Scene
 
-        truth = gt_heightmap(Scene.load(args.scene_dir), spec, config.nerf.depth_max_height_m)
+        scene = Scene.load(args.scene_dir)
+        truth = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
         heightmap_err = footprint_error(heightmap, truth)
         floaters = floater_fraction(heightmap, truth)
+        objects = object_errors(heightmap, scene, spec, config.nerf.depth_max_height_m)
         panels += [("true heights (m)", truth), ("|error| (m)", np.abs(np.nan_to_num(heightmap, nan=0.0) - truth))]
     _picture(args.out / "heightmap.png", panels)
 
@@ -167,6 +169,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
         "depth_median_error_table_m": median_error(np.concatenate(table_err)) if table_err else None,
         "heightmap_median_error_footprints_m": heightmap_err,
         "heightmap_floater_fraction": floaters,
+        "heightmap_objects": objects,
         "depth_transmittance": config.nerf.depth_transmittance,
         "train_s": train_s,
         "steps": steps,

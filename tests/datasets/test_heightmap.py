@@ -1,9 +1,10 @@
-"""Ground-truth heightmaps of meshes, the error of a heightmap over the objects' footprints, and its floaters."""
+"""Ground-truth heightmaps of meshes, the error of a heightmap over the objects' footprints (all, each), floaters."""
 
 import numpy as np
 import trimesh
 
-from datasets.heightmap import floater_fraction, footprint_error, mesh_heightmap
+from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap, mesh_heightmap, object_errors
+from datasets.scene import Scene, SceneObject
 from radnet.heightmap import HeightmapSpec
 
 SPEC = HeightmapSpec(32, 0.01)
@@ -32,3 +33,20 @@ def test_floaters_are_surfaces_found_above_the_bare_table_only():
     assert np.isclose(floater_fraction(fog, truth), 4 * 32 / (truth == 0).sum())
     assert floater_fraction(np.where(truth > 0, 0.3, truth), truth) == 0.0  # errors on the box are not floaters
     assert floater_fraction(truth, np.full(SPEC.shape, 0.05)) is None
+
+
+def test_each_object_gets_its_own_footprint_error_and_how_it_rests():
+    tall, low = trimesh.creation.box([0.06, 0.06, 0.08]), trimesh.creation.box([0.06, 0.06, 0.03])
+    upright = np.eye(4)
+    upright[:3, 3] = [-0.08, 0.0, 0.04]
+    upside_down = np.diag([1.0, -1.0, -1.0, 1.0])  # half a turn about x: its +z points down
+    upside_down[:3, 3] = [0.08, 0.0, 0.015]
+    scene = Scene([SceneObject(1, "tumbler", tall, upright), SceneObject(2, "bowl", low, upside_down)])
+    truth = gt_heightmap(scene, SPEC)
+    assert [o["median_abs_error_m"] for o in object_errors(truth, scene, SPEC)] == [0.0, 0.0]
+    seen_through = np.where(np.abs(mesh_heightmap(scene.objects[1].world_mesh(), SPEC) - 0.03) < 1e-6, np.nan, truth)
+    tall_record, low_record = object_errors(seen_through, scene, SPEC)
+    assert (tall_record["kind"], tall_record["resting"], tall_record["median_error_m"]) == ("tumbler", "upright", 0.0)
+    assert (low_record["resting"], low_record["footprint_px"]) == ("upside_down", 36)  # 6 × 6 cells of 1 cm
+    assert np.isclose(low_record["median_error_m"], -0.03)  # read as the bare table
+    assert object_errors(truth, Scene([]), SPEC) == []
