@@ -5,8 +5,9 @@ there yet): the median |0.9-transmittance depth error| on object and on table pi
 views, the heightmap's median error over the objects' footprints, the fraction of the bare table
 where it finds a surface (floaters), the fit's time, and whether the shipped Rad-Net's best grasp on
 that heightmap is centred on an object (`radnet_on_object`; over all folders, the share of them). Each
-object's own footprint error (`heightmap_objects`) is summed up by kind and how it rests (`by_object`: the
-objects' count and the median of their median signed error), so a figure says which glasses it stands on.
+object's own footprint and crest errors (`heightmap_objects`) are summed up by kind and how it rests
+(`by_object`: the objects' count and the medians of their median signed errors), so a figure says which
+glasses it stands on.
 Options after `--` go to `evonerf nerf fit` and `evonerf scene render` as they are
 (`--nerf.tv-weight 0`, `--render.spp 64`), so each row of a comparison is one command.
 
@@ -108,14 +109,17 @@ def main() -> None:
         rows[str(folder)] = {k: metrics.get(k) for k in FIGURES} | {"radnet_on_object": _radnet_on_object(run, folder)}
         rows[str(folder)]["heightmap_objects"] = metrics.get("heightmap_objects")
         for o in metrics.get("heightmap_objects") or []:
-            objects.setdefault(f"{o['kind']} {o['resting']}", []).append(o["median_error_m"])
+            objects.setdefault(f"{o['kind']} {o['resting']}", []).append(o)
     known = {k: [r[k] for r in rows.values() if r[k] is not None] for k in FIGURES}
     median = {k: statistics.median(values) if values else None for k, values in known.items()}
     aims = [r["radnet_on_object"] for r in rows.values() if r["radnet_on_object"] is not None]
     summary = {"tag": args.tag, "steps": args.steps, "overrides": args.overrides, "median": median}
     summary["radnet_on_object"] = sum(aims) / len(aims) if aims else None  # the share of scenes
-    by_object = {k: {"objects": len(e), "median_error_m": statistics.median(e)} for k, e in sorted(objects.items())}
-    summary["by_object"] = by_object
+    errors = ("median_error_m", "crest_error_m")
+    summary["by_object"] = {
+        k: {"objects": len(group)} | {f: statistics.median(o[f] for o in group) for f in errors}
+        for k, group in sorted(objects.items())
+    }
     print(json.dumps(summary | {"scenes": rows}, indent=1))
 
 

@@ -14,6 +14,8 @@ FOOTPRINT_M = 0.002
 """a heightmap pixel whose true height exceeds this is on an object's footprint, metres"""
 FLOATER_M = 0.01
 """a surface found more than this above the bare table is a floater, metres: a grasp net may take it for a glass"""
+CREST_M = 0.01
+"""footprint pixels within this of the object's highest true point are its crest (a rim, a lying glass's top), metres"""
 
 
 def gt_heightmap(scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> np.ndarray:
@@ -60,9 +62,11 @@ def floater_fraction(heightmap: np.ndarray, truth: np.ndarray) -> float | None:
 def object_errors(heightmap: np.ndarray, scene: Scene, spec: HeightmapSpec, ceiling_m: float = 0.35) -> list[dict]:
     """The heightmap's error over each object's own footprint (the pixels where it is the highest true surface).
 
-    One record per object that shows from above: its id, kind, how it rests (`resting_side`), footprint pixels, and the
+    One record per object that shows from above: its id, kind, how it rests (`resting_side`), footprint pixels, the
     median signed and absolute error there, metres (negative: the heightmap reads lower, NaN as the bare table) —
-    which objects a footprint figure stands on: an upside-down glass's thin bottom read as table, an upright one filled.
+    which objects a footprint figure stands on: an upside-down glass's thin bottom read as table, an upright one filled
+    —, and the median signed error over its crest (`CREST_M`): the rim a finger must clear, the top the pads close
+    under, apart from an inside that a grasp around the glass never touches.
     """
     found = np.nan_to_num(heightmap, nan=0.0)
     own = [mesh_heightmap(o.world_mesh(), spec, ceiling_m) for o in scene.objects]
@@ -73,6 +77,7 @@ def object_errors(heightmap: np.ndarray, scene: Scene, spec: HeightmapSpec, ceil
         if not footprint.any():
             continue
         error = (found - height)[footprint]
+        crest = footprint & (height >= height[footprint].max() - CREST_M)
         records.append(
             {
                 "object_id": o.object_id,
@@ -81,6 +86,7 @@ def object_errors(heightmap: np.ndarray, scene: Scene, spec: HeightmapSpec, ceil
                 "footprint_px": int(footprint.sum()),
                 "median_error_m": float(np.median(error)),
                 "median_abs_error_m": float(np.median(np.abs(error))),
+                "crest_error_m": float(np.median((found - height)[crest])),
             }
         )
     return records

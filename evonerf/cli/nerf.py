@@ -193,8 +193,11 @@ def run(args: argparse.Namespace, config: Config) -> None:
     )
     if objects:  # which glasses the footprint figure stands on
         print(
-            "heightmap by object (median signed error): "
-            + ", ".join(f"{o['kind']} {o['resting']} {100 * o['median_error_m']:+.1f} cm" for o in objects)
+            "heightmap by object (median signed error over its footprint / its crest): "
+            + ", ".join(
+                f"{o['kind']} {o['resting']} {100 * o['median_error_m']:+.1f} / {100 * o['crest_error_m']:+.1f} cm"
+                for o in objects
+            )
         )
     print(f"pictures: {args.out / 'heightmap.png'}, {args.out}/view_*.png; numbers: {args.out / 'metrics.json'}")
     print(f"field: {args.out / 'field.pt'} (evonerf nerf render {args.out} --cameras DIR --out OUT)")

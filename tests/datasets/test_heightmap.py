@@ -50,3 +50,21 @@ def test_each_object_gets_its_own_footprint_error_and_how_it_rests():
     assert (low_record["resting"], low_record["footprint_px"]) == ("upside_down", 36)  # 6 × 6 cells of 1 cm
     assert np.isclose(low_record["median_error_m"], -0.03)  # read as the bare table
     assert object_errors(truth, Scene([]), SPEC) == []
+
+
+def test_an_upright_cup_read_filled_keeps_its_crest_and_one_seen_through_loses_it():
+    wall = trimesh.creation.annulus(0.032, 0.04, 0.08)
+    wall.apply_translation([0.0, 0.0, 0.04])
+    base = trimesh.creation.cylinder(0.032, 0.02)
+    base.apply_translation([0.0, 0.0, 0.01])
+    cup = SceneObject(1, "tumbler", trimesh.util.concatenate([wall, base]), np.eye(4))
+    truth = gt_heightmap(Scene([cup]), SPEC)
+    inside = np.isclose(truth, 0.02)
+    rim = np.isclose(truth, 0.08)
+    assert inside.sum() > rim.sum() > 0
+    filled = np.where(inside, 0.08, truth)  # the NeRF's way with an upright glass
+    (record,) = object_errors(filled, Scene([cup]), SPEC)
+    assert np.isclose(record["median_error_m"], 0.06) and record["crest_error_m"] == 0.0
+    rim_low = np.where(rim, 0.05, truth)  # a rim read 3 cm low: a finger sent down onto it
+    (record,) = object_errors(rim_low, Scene([cup]), SPEC)
+    assert record["median_error_m"] == 0.0 and np.isclose(record["crest_error_m"], -0.03)
