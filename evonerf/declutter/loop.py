@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from configs import InputError
-from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap
+from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap, object_errors
 from datasets.library import TopDownLabels
 from datasets.scene import resting_side
 from datasets.trajectory import capture_poses, intrinsics, view_poses
@@ -84,6 +84,11 @@ def pick_grasp(grasps: list, failed: list, exclusion_m: float):
         if all(math.hypot(grasp.x - f.x, grasp.y - f.y) > exclusion_m for f in failed):
             return grasp
     return grasps[0] if grasps else None
+
+
+def _rounded(record: dict) -> dict:
+    """A record's floats to the micrometre, as every figure in the loop's records."""
+    return {k: round(v, 6) if isinstance(v, float) else v for k, v in record.items()}
 
 
 def _grasp_json(grasp) -> dict:
@@ -205,11 +210,13 @@ def run_round(
             else:
                 grasps, _ = method.planner.plan(heightmap, spec)
             compute_s += time.perf_counter() - start
-            truth = gt_heightmap(table.scene(), spec)
+            now = table.scene()
+            truth = gt_heightmap(now, spec)
             heightmap_error, floaters = footprint_error(heightmap, truth), floater_fraction(heightmap, truth)
             record.update(
                 heightmap_error_m=None if heightmap_error is None else round(heightmap_error, 6),
                 heightmap_floaters=None if floaters is None else round(floaters, 4),
+                heightmap_objects=[_rounded(o) for o in object_errors(heightmap, now, spec)],
                 frames_captured=frames,
                 early_stopped=frames < len(clean_poses),
                 nerf_steps=perception.steps - steps_before,

@@ -101,6 +101,9 @@ def test_boxes_are_cleared_and_the_records_add_up(tmp_path, net, monkeypatch):
     grasps, rounds = read_records(tmp_path)
     assert len(rounds) == 1 and rounds[0]["end"] == "cleared" and rounds[0]["cleared"] == 2
     assert all(g["object_kind"] == "box" for g in grasps)
+    # each attempt scores its heightmap (here the truth) over the objects still on the table, one by one
+    assert [[o["kind"] for o in g["heightmap_objects"]] for g in grasps] == [["box", "box"], ["box"]]
+    assert all(o["median_error_m"] == o["crest_error_m"] == 0.0 for g in grasps for o in g["heightmap_objects"])
     _check_adds_up(grasps, rounds, summary)
     assert json.loads((tmp_path / "metrics.json").read_text())["oracle"]["no_capture"]["grasps"] == len(grasps)
     assert [o["covered"] for o in rounds[0]["objects"]] == [True, True]  # each box has a label that holds
