@@ -76,7 +76,7 @@ def object_errors(heightmap: np.ndarray, scene: Scene, spec: HeightmapSpec, ceil
         footprint = (height > FOOTPRINT_M) & (height >= top)
         if not footprint.any():
             continue
-        error = (found - height)[footprint]
+        signed = found - height
         crest = footprint & (height >= height[footprint].max() - CREST_M)
         records.append(
             {
@@ -84,9 +84,9 @@ def object_errors(heightmap: np.ndarray, scene: Scene, spec: HeightmapSpec, ceil
                 "kind": o.kind,
                 "resting": resting_side(o.T_world_obj),
                 "footprint_px": int(footprint.sum()),
-                "median_error_m": float(np.median(error)),
-                "median_abs_error_m": float(np.median(np.abs(error))),
-                "crest_error_m": float(np.median((found - height)[crest])),
+                "median_error_m": float(np.median(signed[footprint])),
+                "median_abs_error_m": float(np.median(np.abs(signed[footprint]))),
+                "crest_error_m": float(np.median(signed[crest])),
             }
         )
     return records
