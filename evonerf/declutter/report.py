@@ -2,8 +2,8 @@
 
 `metrics` sums the records; `tables_markdown` writes Table 1 (successes per object kind, early stop vs full
 capture) and Table 2 (objects cleared per scene) of Evo-NeRF's supplement, and Table 3 (coverage: objects with a
-top-down label that holds, by kind and resting pose; Table 4 the same for 6-DoF grasps where a 6-DoF method ran);
-`bar_chart` and `grasp_picture` draw them.
+top-down label that holds, by kind and resting pose; Table 4 the same for 6-DoF grasps where a 6-DoF method ran;
+Table 5 what the captured heightmaps read of each kind and resting pose); `bar_chart` and `grasp_picture` draw them.
 """
 
 from __future__ import annotations
@@ -14,7 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["metrics", "tables_markdown", "coverage_markdown", "bar_chart", "grasp_picture", "CAPTURE_NAMES"]
+__all__ = [
+    "metrics",
+    "tables_markdown",
+    "coverage_markdown",
+    "heightmap_markdown",
+    "bar_chart",
+    "grasp_picture",
+    "CAPTURE_NAMES",
+]
 
 CAPTURE_NAMES = {"early": "early_stop", "full": "full_capture", "none": "no_capture"}
 
@@ -116,7 +124,8 @@ def tables_markdown(grasps: list[dict], rounds: list[dict], preset: str) -> str:
     lines += [""] + coverage_markdown(rounds)
     if any("covered_sixdof" in o for r in rounds for o in r.get("objects", [])):
         lines += [""] + coverage_markdown(rounds, "covered_sixdof")
-    return "\n".join(lines) + "\n"
+    heightmaps = heightmap_markdown(grasps, rounds)
+    return "\n".join(lines + ([""] + heightmaps if heightmaps else [])) + "\n"
 
 
 _COVERAGE_TITLES = {
@@ -142,6 +151,36 @@ def coverage_markdown(rounds: list[dict], key: str = "covered") -> list[str]:
     for kind in sorted({k for k, _ in cells if k != "all"}) + ["all"]:
         row = [f"{cells[(kind, r)][0]}/{cells[(kind, r)][1]}" if (kind, r) in cells else "–" for r in restings]
         lines.append(f"| {'**all**' if kind == 'all' else kind} | " + " | ".join(row) + " |")
+    return lines
+
+
+def heightmap_markdown(grasps: list[dict], rounds: list[dict]) -> list[str]:
+    """Table 5: per object kind and resting pose, the median over attempts of the heightmap's signed error over the
+    objects' footprints / crests (`heightmap_objects`), cm, for each method and capture mode that captured frames."""
+    columns = [
+        (m, c)
+        for m, c in _columns(rounds)
+        if any(g["frames_captured"] for g in grasps if (g["method"], g["capture"]) == (m, c))
+    ]
+    errors: dict = defaultdict(list)
+    for g in grasps:
+        for o in g.get("heightmap_objects", []):
+            errors[(f"{o['kind']} {o['resting'].replace('_', ' ')}", g["method"], g["capture"])].append(o)
+    rows = sorted({k for k, m, c in errors if (m, c) in columns})
+    if not rows:
+        return []
+
+    def cell(group: list[dict] | None) -> str:
+        if not group:
+            return "–"
+        footprint, crest = (100 * np.median([o[f] for o in group]) for f in ("median_error_m", "crest_error_m"))
+        return f"{footprint:+.1f} / {crest:+.1f} ({len(group)})"
+
+    head = _header(columns)
+    lines = ["Table 5 — the captured heightmaps by object: median signed error over the footprints / the crests, cm"]
+    lines += ["(negative reads low; attempts in parentheses).", "", "| object " + head[0], "|---" + head[1]]
+    for row in rows:
+        lines.append(f"| {row} | " + " | ".join(cell(errors.get((row, m, c))) for m, c in columns) + " |")
     return lines
 
 

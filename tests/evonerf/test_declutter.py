@@ -14,6 +14,7 @@ from evonerf.config import Config
 from evonerf.declutter import loop
 from evonerf.declutter.loop import pick_grasp, reset_boxes, run_round, steps_per_frame
 from evonerf.declutter.methods import Method, OraclePerception, build_method
+from evonerf.declutter.report import heightmap_markdown
 from evonerf.declutter.run import plan_rounds, read_records, run_declutter
 from evonerf.declutter.table import SimTable
 from evonerf.planners import AnalyticPlanner
@@ -108,6 +109,33 @@ def test_boxes_are_cleared_and_the_records_add_up(tmp_path, net, monkeypatch):
     assert json.loads((tmp_path / "metrics.json").read_text())["oracle"]["no_capture"]["grasps"] == len(grasps)
     assert [o["covered"] for o in rounds[0]["objects"]] == [True, True]  # each box has a label that holds
     assert "| box |" in (tmp_path / "summary.md").read_text()
+
+
+def test_table_5_sums_up_what_the_captured_heightmaps_read_of_each_kind():
+    def attempt(method, capture, frames, *objects):
+        keys = ("kind", "resting", "median_error_m", "crest_error_m")
+        return {
+            "method": method,
+            "capture": capture,
+            "frames_captured": frames,
+            "heightmap_objects": [dict(zip(keys, o)) for o in objects],
+        }
+
+    tumbler_filled, bulb_seen_through = ("tumbler", "upright", 0.06, -0.002), ("lightbulb", "side", -0.05, -0.06)
+    grasps = [
+        attempt("evonerf", "full", 52, tumbler_filled, bulb_seen_through),
+        attempt("evonerf", "full", 52, ("tumbler", "upright", 0.08, 0.0)),
+        attempt("evonerf", "early", 8, bulb_seen_through),
+        attempt("oracle", "none", 0, ("tumbler", "upright", 0.0, 0.0)),  # no capture: no column
+    ]
+    rounds = [{"method": m, "capture": c} for m, c in (("evonerf", "full"), ("evonerf", "early"), ("oracle", "none"))]
+    lines = heightmap_markdown(grasps, rounds)
+    assert lines[3] == "| object | evonerf (full capture) | evonerf (early stop) |"
+    assert lines[5:] == [
+        "| lightbulb side | -5.0 / -6.0 (1) | -5.0 / -6.0 (1) |",
+        "| tumbler upright | +7.0 / -0.1 (2) | – |",
+    ]
+    assert heightmap_markdown(grasps[3:], rounds[2:]) == []
 
 
 @pytest.mark.parametrize("protocol", ["evonerf", "vgn"])
