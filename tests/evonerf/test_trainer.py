@@ -141,6 +141,17 @@ def test_extrinsic_refinement_starts_at_the_given_pose():
     torch.testing.assert_close(R, torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), atol=1e-6, rtol=0)
 
 
+def test_extrinsic_refinement_leaves_exact_poses_where_they_are(fitted):
+    # Adam moves a correction by about its learning rate a step whatever the gradient: at 1e-3 these streamed
+    # frames wander 6.5 mm and 0.4° off their exact poses, and the scene with them (measured).
+    trainer, _, _ = fitted
+    for i, camera in enumerate(ring_cameras(24)):
+        refined = trainer.refined_pose(i)
+        assert np.linalg.norm(refined[:3, 3] - camera.T_world_cam[:3, 3]) < 0.002
+        cos = (np.trace(refined[:3, :3].T @ camera.T_world_cam[:3, :3]) - 1) / 2
+        assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) < 0.2
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_trainer_runs_on_cuda():
     trainer = NeRFTrainer(SMALL, device="cuda")
