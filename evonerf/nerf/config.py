@@ -89,11 +89,10 @@ class NeRFConfig:
     """Adam beta2 — 0.99, Instant-NGP"""
     adam_eps: float = 1e-15
     """Adam epsilon — 1e-15, Instant-NGP"""
-    camera_lr: float = 1e-4
-    """Adam learning rate of per-frame extrinsic corrections (rad, m) — 1e-4, Instant-NGP (its camera position and
-    rotation offsets). Adam moves each correction by about this a step whatever the gradient: at 1e-3 a streamed
-    pass's frames drift together by ~1 cm and the scene with them (the loop's seed-1 first pass refitted: mean
-    camera centre 7–9 mm off, heightmap over footprints 1.07 cm, against 0.1 mm and 0.53 cm at 1e-4)"""
+    camera_lr: float = 1e-3
+    """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice. Adam moves each correction by
+    about this a step; Instant-NGP's 1e-4 absorbs the dataset's pose error too slowly in 1000 steps (python -m
+    bench.depth, seeds 206-210: objects 0.91 -> 1.16 cm). The frames' common drift is held out (the gauge)"""
     camera_update_every: int = 1
     """steps between extrinsic-refinement updates — 1, Evo-NeRF A.1 (every step)"""
     refine_cameras: bool = True

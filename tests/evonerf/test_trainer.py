@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
+from scipy.spatial.transform import Rotation
 
 from configs import InputError
 from evonerf.camera import Camera, look_at
@@ -141,15 +142,17 @@ def test_extrinsic_refinement_starts_at_the_given_pose():
     torch.testing.assert_close(R, torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), atol=1e-6, rtol=0)
 
 
-def test_extrinsic_refinement_leaves_exact_poses_where_they_are(fitted):
-    # Adam moves a correction by about its learning rate a step whatever the gradient: at 1e-3 these streamed
-    # frames wander 6.5 mm and 0.4° off their exact poses, and the scene with them (measured).
+def test_extrinsic_refinement_moves_no_camera_of_all_together(fitted):
+    # Every camera drifting together moves the scene with it, which no image can tell: the loop's streamed
+    # frames drifted ~1 cm so. Without the gauge held these frames' mean centre ends 0.9 mm off (measured).
     trainer, _, _ = fitted
-    for i, camera in enumerate(ring_cameras(24)):
-        refined = trainer.refined_pose(i)
-        assert np.linalg.norm(refined[:3, 3] - camera.T_world_cam[:3, 3]) < 0.002
-        cos = (np.trace(refined[:3, :3].T @ camera.T_world_cam[:3, :3]) - 1) / 2
-        assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) < 0.2
+    cameras = ring_cameras(24)
+    refined = np.stack([trainer.refined_pose(i) for i in range(len(cameras))])
+    given = np.stack([c.T_world_cam for c in cameras])
+    assert np.abs(refined[:, :3, 3] - given[:, :3, 3]).max() > 1e-4  # each frame is refined ...
+    assert np.linalg.norm((refined[:, :3, 3] - given[:, :3, 3]).mean(0)) < 1e-5  # ... none of all together
+    turns = [Rotation.from_matrix(r[:3, :3] @ g[:3, :3].T).as_rotvec() for r, g in zip(refined, given, strict=True)]
+    assert np.linalg.norm(np.mean(turns, 0)) < 1e-5
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
