@@ -90,9 +90,7 @@ class NeRFConfig:
     adam_eps: float = 1e-15
     """Adam epsilon — 1e-15, Instant-NGP"""
     camera_lr: float = 1e-3
-    """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice. Adam moves each correction by
-    about this a step; Instant-NGP's 1e-4 absorbs the dataset's pose error too slowly in 1000 steps (python -m
-    bench.depth, seeds 206-210: objects 0.91 -> 1.16 cm). The frames' common drift is held out (the gauge)"""
+    """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice (Instant-NGP's 1e-3 order)"""
     camera_update_every: int = 1
     """steps between extrinsic-refinement updates — 1, Evo-NeRF A.1 (every step)"""
     refine_cameras: bool = True
