@@ -90,7 +90,10 @@ class NeRFConfig:
     adam_eps: float = 1e-15
     """Adam epsilon — 1e-15, Instant-NGP"""
     camera_lr: float = 1e-3
-    """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice (Instant-NGP's 1e-3 order)"""
+    """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice (Instant-NGP's 1e-3 order).
+    Adam moves each correction by about this a step whatever the gradient; the frames' common correction, which
+    no image can tell from a moved scene, is held at zero (the gauge; at Instant-NGP's 1e-4 instead, python -m
+    bench.depth seeds 206-210 read objects 1.16 cm against 0.91)"""
     camera_update_every: int = 1
     """steps between extrinsic-refinement updates — 1, Evo-NeRF A.1 (every step)"""
     refine_cameras: bool = True

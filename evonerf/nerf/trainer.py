@@ -179,6 +179,20 @@ class NeRFTrainer:
         self._add_frame_state(image, relative_depth)
         return self.n_frames - 1
 
+    def _hold_gauge(self) -> None:
+        """Take the frames' common correction (in the world frame) back out of every frame's.
+
+        The recorded poses err at random, so their mean is right. A drift of every camera together moves
+        the scene with it, which no image can tell, and the loop's streamed frames drifted so by ~1 cm.
+        """
+        with torch.no_grad():
+            R0 = self._poses[:, :3, :3]
+            deltas = torch.stack(self.pose_deltas).reshape(-1, 2, 3)  # rotation, translation: camera frame
+            mean = torch.einsum("fij,fkj->ki", R0, deltas) / len(self.pose_deltas)  # R0 @ each, averaged
+            common = torch.einsum("fji,kj->fki", R0, mean).reshape(-1, 6)  # R0ᵀ @ mean, back in each frame
+            for delta, c in zip(self.pose_deltas, common, strict=True):
+                delta.sub_(c)
+
     def refined_pose(self, index: int) -> np.ndarray:
         """T_world_cam (4, 4) of frame `index` after extrinsic refinement."""
         with torch.no_grad():
@@ -353,6 +367,7 @@ class NeRFTrainer:
         self.optimizer.step()
         if refine:
             self.camera_optimizer.step()
+            self._hold_gauge()
         self.points_trained += points.shape[0]
         mse = float(((rgb.detach() - target) ** 2).mean())
         return {

@@ -36,8 +36,9 @@ TINY = {
     "radnet": LOOP_TINY["radnet"],
     # the sparsity these 40 steps on 4 views were written for: at the cpu preset's lighter one the untrained net's fresh
     # plan on this tiny 32² heightmap came out empty (no top-down fit valid), which three tests need a grasp of; and
-    # floaters kept: the fits that plan stand on fog columns 0.25-0.3 m up (the floater rule has its own test)
-    "nerf": {**LOOP_TINY["nerf"], "sparsity_weight": 0.003, "floater_gap_m": 0.0},
+    # floaters kept: the fits that plan stand on fog columns 0.25-0.3 m up (the floater rule has its own test); and
+    # the ring's exact poses left unrefined: with the gauge held, 4 frames' corrections moved those columns off the plan
+    "nerf": {**LOOP_TINY["nerf"], "sparsity_weight": 0.003, "floater_gap_m": 0.0, "refine_cameras": False},
     "planner": {"min_confidence": 0.0},
     "service": {"plan_every_steps": 4, "checkpoint_every_s": 0.2, "max_upload_bytes": 400_000, "change_frames": 2},
 }

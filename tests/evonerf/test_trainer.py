@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from nerf_scenes import SMALL, SPHERE_CENTRE, SPHERE_RADIUS, render_view, ring_cameras
+from scipy.spatial.transform import Rotation
 
 from configs import InputError
 from evonerf.camera import Camera, look_at
@@ -139,6 +140,19 @@ def test_extrinsic_refinement_starts_at_the_given_pose():
     np.testing.assert_allclose(trainer.refined_pose(0), camera.T_world_cam, atol=1e-6)
     R = so3_exp(torch.tensor([0.0, 0.0, np.pi / 2]))
     torch.testing.assert_close(R, torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), atol=1e-6, rtol=0)
+
+
+def test_extrinsic_refinement_moves_no_camera_of_all_together(fitted):
+    # Every camera drifting together moves the scene with it, which no image can tell: the loop's streamed
+    # frames drifted ~1 cm so. Without the gauge held these frames' mean centre ends 0.9 mm off (measured).
+    trainer, _, _ = fitted
+    cameras = ring_cameras(24)
+    refined = np.stack([trainer.refined_pose(i) for i in range(len(cameras))])
+    given = np.stack([c.T_world_cam for c in cameras])
+    assert np.abs(refined[:, :3, 3] - given[:, :3, 3]).max() > 1e-4  # each frame is refined ...
+    assert np.linalg.norm((refined[:, :3, 3] - given[:, :3, 3]).mean(0)) < 1e-5  # ... none of all together
+    turns = [Rotation.from_matrix(r[:3, :3] @ g[:3, :3].T).as_rotvec() for r, g in zip(refined, given, strict=True)]
+    assert np.linalg.norm(np.mean(turns, 0)) < 1e-5
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
