@@ -108,6 +108,7 @@ def main() -> None:
         metrics = json.loads((run / "metrics.json").read_text())
         rows[str(folder)] = {k: metrics.get(k) for k in FIGURES} | {"radnet_on_object": _radnet_on_object(run, folder)}
         rows[str(folder)]["heightmap_objects"] = metrics.get("heightmap_objects")
+        rows[str(folder)]["camera_errors"] = metrics.get("camera_errors")
         for o in metrics.get("heightmap_objects") or []:
             objects.setdefault(f"{o['kind']} {o['resting']}", []).append(o)
     known = {k: [r[k] for r in rows.values() if r[k] is not None] for k in FIGURES}

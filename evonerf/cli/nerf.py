@@ -77,6 +77,28 @@ def median_error(errors: np.ndarray) -> float | None:
     return float(np.median(np.nan_to_num(errors, nan=np.inf)))
 
 
+def camera_errors(capture, trained: list[int], refined: list[np.ndarray]) -> dict | None:
+    """How far the training frames' cameras stand from where their images were really taken, as recorded and
+    after extrinsic refinement (`refined`: each frame's T_world_cam): the median centre distance (m) and turn
+    (degrees), and the length of their mean centre error, which every camera shares and no image tells from a
+    moved scene (m). None unless the capture records the true poses (a simulated one)."""
+    if not any("T_world_cam_true" in capture.frames[i].extra for i in trained):
+        return None
+    true = np.stack([capture.true_camera(i).T_world_cam for i in trained])
+
+    def figures(poses: np.ndarray) -> dict:
+        offsets = poses[:, :3, 3] - true[:, :3, 3]
+        cos = (np.einsum("fij,fij->f", poses[:, :3, :3], true[:, :3, :3]) - 1) / 2  # trace(Rᵀ R_true) = 1 + 2 cos
+        return {
+            "centre_m": float(np.median(np.linalg.norm(offsets, axis=1))),
+            "turn_deg": float(np.median(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))),
+            "common_m": float(np.linalg.norm(offsets.mean(0))),
+        }
+
+    recorded = np.stack([capture.camera(i).T_world_cam for i in trained])
+    return {"recorded": figures(recorded), "refined": figures(np.stack(refined))}
+
+
 def _picture(path: Path, panels: list[tuple[str, np.ndarray]]) -> None:
     import matplotlib
 
@@ -112,12 +134,13 @@ def run(args: argparse.Namespace, config: Config) -> None:
     every = config.nerf.holdout_every
     n = len(capture.frames)
     held = [i for i in range(n) if every > 0 and n > 1 and i % every == every // 2]
+    trained = [i for i in range(n) if i not in held]
     trainer = NeRFTrainer(config.nerf, device=config.device, seed=config.seed)
-    for i, frame in enumerate(capture.frames):
-        if i not in held:
-            trainer.add_frame(
-                _load_image(_resolve(args.scene_dir, frame.file_path, (".png", ".jpg"))), frame.T_world_cam, capture.K
-            )
+    for i in trained:
+        frame = capture.frames[i]
+        trainer.add_frame(
+            _load_image(_resolve(args.scene_dir, frame.file_path, (".png", ".jpg"))), frame.T_world_cam, capture.K
+        )
     start = time.perf_counter()
     trainer.train(steps, progress=not args.no_progress)
     train_s = time.perf_counter() - start
@@ -170,6 +193,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
         "heightmap_median_error_footprints_m": heightmap_err,
         "heightmap_floater_fraction": floaters,
         "heightmap_objects": objects,
+        "camera_errors": camera_errors(capture, trained, [trainer.refined_pose(k) for k in range(len(trained))]),
         "depth_transmittance": config.nerf.depth_transmittance,
         "train_s": train_s,
         "steps": steps,
@@ -197,6 +221,14 @@ def run(args: argparse.Namespace, config: Config) -> None:
             + ", ".join(
                 f"{o['kind']} {o['resting']} {100 * o['median_error_m']:+.1f} / {100 * o['crest_error_m']:+.1f} cm"
                 for o in objects
+            )
+        )
+    if metrics["camera_errors"]:  # a simulated capture: how much of its pose error refinement took out
+        print(
+            "cameras off where their images were taken (median centre / turn; their mean centre error): "
+            + ", ".join(
+                f"{name} {1000 * e['centre_m']:.1f} mm / {e['turn_deg']:.2f}°; {1000 * e['common_m']:.1f} mm"
+                for name, e in metrics["camera_errors"].items()
             )
         )
     print(f"pictures: {args.out / 'heightmap.png'}, {args.out}/view_*.png; numbers: {args.out / 'metrics.json'}")

@@ -88,3 +88,28 @@ def test_captures_of_other_tools_load_or_say_what_is_wrong(tmp_path):
     (tmp_path / "nameless" / "transforms.json").write_text(json.dumps(data))
     with pytest.raises(InputError, match="frame 0 has no 'file_path'"):
         read_capture(tmp_path / "nameless")
+
+
+def test_camera_errors_measure_recorded_and_refined_poses_against_the_true_ones():
+    from scipy.spatial.transform import Rotation
+
+    from evonerf.camera import OPENGL_FROM_OPENCV
+    from evonerf.cli.nerf import camera_errors
+
+    cameras = ring_cameras(3)
+    true = []
+    for degrees, camera in zip((1.0, 2.0, 3.0), cameras, strict=True):
+        T = camera.T_world_cam.copy()
+        T[:3, :3] = Rotation.from_rotvec(np.radians([0.0, degrees, 0.0])).as_matrix() @ T[:3, :3]
+        T[:3, 3] += [0.003, 0.0, 0.004]  # every camera 5 mm off the same way
+        true.append(T)
+    frames = [
+        Frame(f"{i}.png", c.T_world_cam, extra={"T_world_cam_true": (T @ OPENGL_FROM_OPENCV).tolist()})
+        for i, (c, T) in enumerate(zip(cameras, true, strict=True))
+    ]
+    capture = Capture(cameras[0].K, cameras[0].width, cameras[0].height, frames)
+    errors = camera_errors(capture, [0, 1, 2], true)
+    assert errors["recorded"] == pytest.approx({"centre_m": 0.005, "turn_deg": 2.0, "common_m": 0.005}, abs=1e-9)
+    assert errors["refined"] == pytest.approx({"centre_m": 0.0, "turn_deg": 0.0, "common_m": 0.0}, abs=1e-6)
+    frames[1].extra.clear()
+    assert camera_errors(capture, [1], true[1:2]) is None  # a capture that does not record where it was
