@@ -190,7 +190,11 @@ def run_round(
                 frames += 1
                 start = time.perf_counter()
                 perception.train(n_steps)
-                check = frames % c.early_stop_every == 0 and frames >= c.early_stop_min_frames
+                check = (
+                    frames % c.early_stop_every == 0
+                    and frames >= c.early_stop_min_frames
+                    and perception.frames_held >= c.early_stop_min_views
+                )
                 confident = False
                 if check and frames < len(clean_poses):
                     grasps, _ = method.judge.plan(perception.heightmap(table), spec)

@@ -14,6 +14,7 @@
 
 Every perception takes the frames of a capture pass (`observe`), trains between them (`train`), and renders the
 top-down heightmap Rad-Net reads (`heightmap`) and, for the 6-DoF planner, the point cloud (`cloud`);
+`frames_held` is how many frames those stand on (an evolving NeRF's include earlier passes');
 `after_grasp` tells it what was executed and where objects left or moved. `evonerf.declutter.remote` runs the
 evolving NeRF and Rad-Net in a service instead.
 """
@@ -53,6 +54,10 @@ class NeRFPerception:
             self.trainer = NeRFTrainer(self.config.nerf, device=self.config.device, seed=self.seed + self.passes)
         self.passes += 1
         self.pass_frames = []
+
+    @property
+    def frames_held(self) -> int:
+        return self.trainer.n_frames if self.trainer is not None else 0
 
     def observe(self, table, camera: Camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
         index = self.trainer.add_frame(table.render(camera, seed), T_world_cam_believed, camera.K)
@@ -112,6 +117,10 @@ class RGBDPerception:
     def begin_pass(self) -> None:
         self.views, self.depths, self._scene = [], [], None
 
+    @property
+    def frames_held(self) -> int:
+        return len(self.views)
+
     def observe(self, table, camera: Camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
         from evonerf.rgbd import depth_to_heightmap, rgbd_depth
 
@@ -141,6 +150,7 @@ class OraclePerception:
 
     takes_frames = False
     steps = 0
+    frames_held = 0
 
     def __init__(self, config, spec: HeightmapSpec):
         self.spec, self.ceiling_m = spec, config.nerf.depth_max_height_m
@@ -174,6 +184,10 @@ class TrueDepthPerception(OraclePerception):
 
     def begin_pass(self) -> None:
         self.depths = []
+
+    @property
+    def frames_held(self) -> int:
+        return len(self.depths)
 
     def observe(self, table, camera, T_world_cam_believed, seed) -> None:
         from evonerf.rgbd import true_depth

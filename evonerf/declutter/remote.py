@@ -39,6 +39,7 @@ class ServicePerception:
         self.client, self.config, self.seed = client, config, seed
         self.session = None
         self.steps = 0
+        self.frames_held = 0  # one session a round: every frame of its passes
         self.plan = None
         self.heightmap_m: np.ndarray | None = None
         self.heatmap_m: np.ndarray | None = None
@@ -53,6 +54,7 @@ class ServicePerception:
 
     def observe(self, table, camera, T_world_cam_believed: np.ndarray, seed: int) -> None:
         self.session.add_frame(table.render(camera, seed), T_world_cam_believed, encoding="npy")
+        self.frames_held += 1
 
     def train(self, steps: int) -> None:
         if steps > 0:

@@ -459,7 +459,11 @@ def _session_json(session: Session) -> dict:
         camera=session.record["camera"],
         gripper=session.record["gripper"],
         heightmap=dict(size_px=c.heightmap.size_px, metres_per_px=c.heightmap.metres_per_px),
-        early_stop=dict(confidence=c.declutter.early_stop_confidence, min_frames=c.declutter.early_stop_min_frames),
+        early_stop=dict(
+            confidence=c.declutter.early_stop_confidence,
+            min_frames=c.declutter.early_stop_min_frames,
+            min_views=c.declutter.early_stop_min_views,
+        ),
         error=session.error,
         config=session.record["config"],
     )

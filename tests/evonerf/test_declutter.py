@@ -43,6 +43,7 @@ TINY = {
         "frame_interval_s": 0.5,
         "early_stop_every": 2,
         "early_stop_min_frames": 2,
+        "early_stop_min_views": 2,
         "n_scenes": 1,
         "n_objects": 2,
         "pictures": False,
@@ -164,6 +165,17 @@ def test_same_seed_gives_the_same_records(tmp_path, net):
     scratch = [r for r in runs[0] if r["method"] == "scratch" and "attempt" in r]
     assert all(r["nerf_steps"] == r["frames_captured"] * steps_per_frame(config) for r in scratch)
     assert all(1 <= r["frames_captured"] <= 4 for r in scratch)
+
+
+def test_early_stop_waits_for_enough_views_and_an_evolving_nerf_keeps_them(net):
+    # every check confident: each pass stops at its first check, which waits for 3 frames held in all
+    config = _config(
+        early_stop_every=1, early_stop_min_frames=1, early_stop_min_views=3, early_stop_confidence=0.0, n_objects=2
+    )
+    evolving, _ = run_round(config, net, "evonerf", "early", 0)
+    assert [g["frames_captured"] for g in evolving] == [3, 1]  # the second pass stands on the first's frames too
+    scratch, _ = run_round(config, net, "scratch", "early", 0)
+    assert [g["frames_captured"] for g in scratch] == [3, 3]
 
 
 def test_a_short_capture_trains_up_to_min_pass_steps_before_planning(net):

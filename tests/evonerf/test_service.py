@@ -297,7 +297,13 @@ def test_the_simulated_robot_through_the_service_records_what_the_loop_records(t
         "trajectory": {"n_views": 8, "width_px": 48, "height_px": 27},
         "render": {"spp": 4},
         "heightmap": {"size_px": 64, "metres_per_px": 0.009},
-        "declutter": {"nerf_step_s": 0.05, "early_stop_every": 2, "early_stop_min_frames": 2, "n_objects": 2},
+        "declutter": {
+            "nerf_step_s": 0.05,
+            "early_stop_every": 2,
+            "early_stop_min_frames": 2,
+            "early_stop_min_views": 2,
+            "n_objects": 2,
+        },
     }
     (tmp_path / "layer.yaml").write_text(yaml.safe_dump(configs.merge(TINY, layer)))
     args = ["declutter", "--config", str(tmp_path / "layer.yaml"), "--methods", "evonerf", "--captures", "early"]
