@@ -77,8 +77,9 @@ class DeclutterConfig:
     early_stop_min_views: int = 24
     """no early stop before the heightmap stands on this many frames in all, this pass's and those an evolving NeRF
     kept from earlier ones — our choice, measured: the first 8 of the 52 views see the front of the table only, and
-    a round's first pass read the footprints 2.7 / 2.1 / 0.8 cm off after 8 / 16 / 24 frames, the next pass of the
-    evolving NeRF 1.2 cm after its 8 (seed 2, `evonerf declutter --methods evonerf --captures full`)"""
+    a round's first pass read the footprints 2.7 / 2.1 / 0.8 cm off after 8 / 16 / 24 frames (seed 2, `evonerf
+    declutter --methods evonerf --captures full`), a later pass of the evolving NeRF 1.2-1.6 cm after its 8 (seeds
+    1, 2)"""
     moved_tolerance_m: float = 0.005
     """an object whose pose moved more than this (any point of its bounding box) counts as changed and is reset
     where it was and where it is, metres — our choice. The simulator's poses stand in for a real robot's
