@@ -70,7 +70,8 @@ class Plan:
     best: PlannedGrasp | None
     """Rad-Net's best grasp however low its confidence (None on an empty table)"""
     may_stop: bool
-    """capture may stop: the best grasp is confident enough (`declutter.early_stop_confidence`)"""
+    """capture may stop: the pass has `declutter.early_stop_min_frames` frames, the NeRF `early_stop_min_views` in
+    all, and the best grasp is confident enough (`declutter.early_stop_confidence`)"""
     compute_s: float
 
 

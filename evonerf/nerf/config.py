@@ -92,8 +92,9 @@ class NeRFConfig:
     camera_lr: float = 1e-3
     """Adam learning rate of per-frame extrinsic corrections (rad, m) — our choice (Instant-NGP's 1e-3 order).
     Adam moves each correction by about this a step whatever the gradient; the frames' common correction, which
-    no image can tell from a moved scene, is held at zero (the gauge; at Instant-NGP's 1e-4 instead, python -m
-    bench.depth seeds 206-210 read objects 1.16 cm against 0.91)"""
+    no image can tell from a moved scene, is held at zero (the gauge). Both that and Instant-NGP's 1e-4 stop the
+    loop's streamed frames drifting together; python -m bench.depth seeds 206-210 read objects 1.13 and 1.16 cm
+    with them, 0.91 with neither; with the gauge, depth holds up to ±10 mm / ±2° of pose error (README, the basin)"""
     camera_update_every: int = 1
     """steps between extrinsic-refinement updates — 1, Evo-NeRF A.1 (every step)"""
     refine_cameras: bool = True

@@ -432,8 +432,8 @@ class Session:
         ids = [f"p{self.plan_counter}-g{k}" for k in range(len(grasps))]
         c = self.config.declutter
         best = grasps[0].confidence if grasps else 0.0
-        held = self.pass_frames >= c.early_stop_min_frames and n >= c.early_stop_min_views
-        may_stop = held and best >= c.early_stop_confidence
+        enough_frames = self.pass_frames >= c.early_stop_min_frames and n >= c.early_stop_min_views
+        may_stop = enough_frames and best >= c.early_stop_confidence
         seconds = time.perf_counter() - start
         self.plan = Plan(self.plan_counter, self.trainer.step, n, heightmap, grasps, ids, may_stop, seconds)
         self.plan_seconds.append(seconds)
