@@ -153,6 +153,11 @@ class NeRFConfig:
     reset_open_steps: int = 256
     """after `reset_region`, its cells stay marched this many steps whatever the grid says, so new frames can
     both clear the density left there and grow what is new — our choice (one Instant-NGP warm-up)"""
+    reset_frame_weight: float = 4.0
+    """while a reset holds its cells open, the frames added since draw this many times their `frame_sampling` share of
+    training rays: only they show what is left where the box was — our choice (declutter seed 1, its square bowl
+    taken off after a 52-frame pass, 19 steps a frame: at the 8th new frame 19 % of the bowl's footprint still read
+    over 1 cm high at 1, 7 % at 4, 8 % at 16; at the 16th 6 %, 6 %, 3 %)"""
     depth_rank_weight: float = 0.0
     """weight of RGBGrasp's depth-rank loss against a relative-depth prior — 0 (off); RGBGrasp names no value"""
     depth_rank_margin_m: float = 0.001

@@ -116,6 +116,8 @@ class NeRFTrainer:
         self.render_boundaries = step_boundaries(
             config.near_m, far, config.render_cone_angle, self.dt_min, config.max_step_m
         )
+        if not config.reset_frame_weight > 0:
+            raise InputError(f"nerf.reset_frame_weight must be positive, got {config.reset_frame_weight}")
         if config.sampler not in ("occupancy", "proposal"):
             raise InputError(f"nerf.sampler must be occupancy or proposal, got {config.sampler!r}")
         self.proposal = ProposalSampler(config, init).to(self.device) if config.sampler == "proposal" else None
@@ -135,6 +137,7 @@ class NeRFTrainer:
         self.rays_drawn = torch.zeros(0, device=self.device)
         self._open_cells = torch.zeros_like(self.grid.occupied)
         self._open_until = 0
+        self._frames_at_reset = 0  # frames added before the last reset; those after it draw `reset_frame_weight`×
         self.relative_depths: list[torch.Tensor | None] = []
         self.depth_prior: Callable[[np.ndarray], np.ndarray] | None = None
         """image (H, W, 3) → relative depth (H, W), larger = farther; `add_frame` calls it when set"""
@@ -401,12 +404,15 @@ class NeRFTrainer:
         return self._trainable[index]
 
     def frame_weights(self) -> torch.Tensor:
-        """(N,) probability that a training ray comes from each frame (`frame_sampling`'s rule)."""
+        """(N,) probability that a training ray comes from each frame (`frame_sampling`'s rule; the frames after a
+        reset weigh `reset_frame_weight` times more while its cells are held open)."""
         n_trainable = self._trainable_stack.reshape(self.n_frames, -1).sum(1).float()
         if self.config.frame_sampling == "least_seen":
             weights = 1.0 / (1.0 + self.rays_drawn / n_trainable.clamp(min=1.0))
         else:
             weights = torch.ones(self.n_frames, device=self.device)
+        if self.step < self._open_until:
+            weights[self._frames_at_reset :] *= self.config.reset_frame_weight
         weights = weights * (n_trainable > 0)
         if not weights.any():
             raise InputError("NeRFTrainer: no frame has a trainable pixel left (every pixel crosses a reset box)")
@@ -426,7 +432,7 @@ class NeRFTrainer:
     def reset_region(self, box_min: np.ndarray, box_max: np.ndarray) -> int:
         """Forget what the NeRF knows inside an axis-aligned world box (an object left it); returns cells reset.
 
-        Three things, so the next frames alone decide what is there:
+        Four things, so the next frames alone decide what is there:
         - occupancy: every seen cell whose centre is in the box is emptied (value 0; unseen cells stay unseen);
         - evidence: pixels of the frames added so far whose rays cross the box stop training (they saw the old
           scene there; the rest of each frame still trains);
@@ -434,7 +440,9 @@ class NeRFTrainer:
           (that would damage the neighbours that collide with them); instead the box's cells are marched for
           `reset_open_steps` steps whatever density the grid reads, so the new frames' photometric loss drives
           the density left there to what they show, and can grow what has moved in. After that the grid's
-          ordinary decayed-max rule takes over.
+          ordinary decayed-max rule takes over;
+        - emphasis: while the cells are held open, the frames added after the reset draw `reset_frame_weight` times
+          their share of training rays, since only they show what is left in the box.
         """
         lo = torch.as_tensor(np.asarray(box_min, dtype=np.float32), device=self.device)
         hi = torch.as_tensor(np.asarray(box_max, dtype=np.float32), device=self.device)
@@ -446,6 +454,7 @@ class NeRFTrainer:
         self.grid.values[inside] = 0.0
         self._open_cells |= inside
         self._open_until = self.step + self.config.reset_open_steps
+        self._frames_at_reset = self.n_frames
         self._hold_reset_cells_open()
         for i in range(self.n_frames):
             origins, dirs = self._frame_rays(i)
@@ -637,13 +646,14 @@ class NeRFTrainer:
         return trainer
 
     # -- everything learned, to resume from -----------------------------------------------------
-    STATE_VERSION = 1
+    STATE_VERSION = 2
     """version of `state_dict`'s layout"""
 
     def state_dict(self) -> dict:
         """Everything the trainer has learned: frames, refined poses, field, occupancy grid, optimiser moments,
-        random state and the reset history (pixels that no longer train, cells held open). Tensors on the CPU,
-        loadable with `torch.load(..., weights_only=True)`; `load_state_dict` restores it exactly."""
+        random state and the reset history (pixels that no longer train, cells held open, the frames after it).
+        Tensors on the CPU, loadable with `torch.load(..., weights_only=True)`; `load_state_dict` restores it
+        exactly."""
         import configs
 
         def cpu(tensors):
@@ -670,6 +680,7 @@ class NeRFTrainer:
             "rays_drawn": self.rays_drawn.cpu(),
             "open_cells": self._open_cells.cpu(),
             "open_until": self._open_until,
+            "frames_at_reset": self._frames_at_reset,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -694,6 +705,7 @@ class NeRFTrainer:
         self.rays_drawn = state["rays_drawn"].to(self.device)
         self._open_cells = state["open_cells"].to(self.device)
         self._open_until = int(state["open_until"])
+        self._frames_at_reset = int(state["frames_at_reset"])
         self.field.load_state_dict(state["field"])
         self.grid.load_state_dict(state["grid"])
         if self.proposal is not None:

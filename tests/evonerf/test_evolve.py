@@ -106,6 +106,25 @@ def test_adding_frames_mid_training_keeps_poses_and_optimiser_state():
     assert trainer.optimizer.state[table]["step"] == 31
 
 
+def test_frames_after_a_reset_draw_more_rays_while_its_cells_are_held_open():
+    cameras = ring_cameras(6)
+    config = dataclasses.replace(SMALL, reset_open_steps=5, reset_frame_weight=4.0)
+    trainer = add_views(NeRFTrainer(config, seed=0), cameras[:4])
+    trainer.train(10)
+    trainer.reset_region(*_box())
+    add_views(trainer, cameras[4:])
+
+    def least_seen():
+        pixels = torch.stack([trainer.trainable_pixels(i) for i in range(6)]).reshape(6, -1).sum(1)
+        w = 1 / (1 + trainer.rays_drawn / pixels)
+        return w / w.sum()
+
+    rule, weights = least_seen(), trainer.frame_weights()
+    torch.testing.assert_close(weights[4:] / weights[:4].sum(), 4 * rule[4:] / rule[:4].sum())
+    trainer.train(5)  # the cells close: every frame by the rule alone
+    torch.testing.assert_close(trainer.frame_weights(), least_seen())
+
+
 @pytest.mark.slow
 def test_after_a_reset_the_removed_objects_footprint_renders_as_table(fitted):
     trainer, new_images, new_cameras = fitted
