@@ -155,9 +155,10 @@ class NeRFConfig:
     both clear the density left there and grow what is new — our choice (one Instant-NGP warm-up)"""
     reset_frame_weight: float = 4.0
     """while a reset holds its cells open, the frames added since draw this many times their `frame_sampling` share of
-    training rays: only they show what is left where the box was — our choice (declutter seed 1, its square bowl
-    taken off after a 52-frame pass, 19 steps a frame: at the 8th new frame 19 % of the bowl's footprint still read
-    over 1 cm high at 1, 7 % at 4, 8 % at 16; at the 16th 6 %, 6 %, 3 %)"""
+    training rays: only they show what is left where the box was — our choice (python -m bench.reset, the loop's
+    tables: the share of a removed object's footprint still over 1 cm high after 8 / 16 new frames, at 1 / 4 / 16:
+    seed 1's square bowl 19 / 7 / 8 % and 6 / 6 / 3 %, its plastic cup 100 / 100 / 98 % and 32 / 24 / 6 %, seed 2's
+    bowl 3 / 0 / 0 % and 0; a neighbour under a reset box of its own within 0.6 cm at each)"""
     depth_rank_weight: float = 0.0
     """weight of RGBGrasp's depth-rank loss against a relative-depth prior — 0 (off); RGBGrasp names no value"""
     depth_rank_margin_m: float = 0.001

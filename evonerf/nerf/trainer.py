@@ -652,36 +652,35 @@ class NeRFTrainer:
     def state_dict(self) -> dict:
         """Everything the trainer has learned: frames, refined poses, field, occupancy grid, optimiser moments,
         random state and the reset history (pixels that no longer train, cells held open, the frames after it).
-        Tensors on the CPU, loadable with `torch.load(..., weights_only=True)`; `load_state_dict` restores it
-        exactly."""
+        A copy on the CPU that training on does not change, loadable with `torch.load(..., weights_only=True)`;
+        `load_state_dict` restores it exactly, into as many trainers as wanted."""
         import configs
 
-        def cpu(tensors):
-            return [t.detach().cpu() for t in tensors]
-
-        return {
-            "version": self.STATE_VERSION,
-            "nerf": configs.to_dict(self.config),
-            "step": self.step,
-            "points_trained": self.points_trained,
-            "train_seconds": self.train_seconds,
-            "generator": self.generator.get_state(),
-            "field": self.field.state_dict(),
-            "grid": self.grid.state_dict(),
-            "proposal": None if self.proposal is None else self.proposal.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "camera_optimizer": self.camera_optimizer.state_dict(),
-            "images": cpu(self.images),
-            "Ks": cpu(self.Ks),
-            "poses": cpu(self.poses),
-            "pose_deltas": cpu(self.pose_deltas),
-            "relative_depths": [None if d is None else d.cpu() for d in self.relative_depths],
-            "trainable": cpu(self._trainable),
-            "rays_drawn": self.rays_drawn.cpu(),
-            "open_cells": self._open_cells.cpu(),
-            "open_until": self._open_until,
-            "frames_at_reset": self._frames_at_reset,
-        }
+        return _snapshot(
+            {
+                "version": self.STATE_VERSION,
+                "nerf": configs.to_dict(self.config),
+                "step": self.step,
+                "points_trained": self.points_trained,
+                "train_seconds": self.train_seconds,
+                "generator": self.generator.get_state(),
+                "field": self.field.state_dict(),
+                "grid": self.grid.state_dict(),
+                "proposal": None if self.proposal is None else self.proposal.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "camera_optimizer": self.camera_optimizer.state_dict(),
+                "images": self.images,
+                "Ks": self.Ks,
+                "poses": self.poses,
+                "pose_deltas": self.pose_deltas,
+                "relative_depths": self.relative_depths,
+                "trainable": self._trainable,
+                "rays_drawn": self.rays_drawn,
+                "open_cells": self._open_cells,
+                "open_until": self._open_until,
+                "frames_at_reset": self._frames_at_reset,
+            }
+        )
 
     def load_state_dict(self, state: dict) -> None:
         """Restore what `state_dict` returned into this trainer, which must be new (no frames) and built with the
@@ -694,6 +693,7 @@ class NeRFTrainer:
             raise InputError("the NeRF trainer state was saved with a different nerf config")
         if self.images:
             raise InputError("load_state_dict needs a new trainer, this one already has frames")
+        state = _snapshot(state)  # training mutates what it is given in place; the state may seed other trainers
         for image, K, pose, depth in zip(state["images"], state["Ks"], state["poses"], state["relative_depths"]):
             self.add_frame(image.numpy(), pose.numpy().astype(np.float64), K.numpy().astype(np.float64), depth)
         with torch.no_grad():
@@ -798,6 +798,17 @@ def drop_floaters(height_m: np.ndarray, underside_m: np.ndarray, gap_m: float) -
     out = np.array(height_m, dtype=np.float32)
     out[~held[regions]] = np.nan
     return out
+
+
+def _snapshot(value):
+    """Nested dicts and lists as they are, every tensor in them copied to the CPU and detached."""
+    if torch.is_tensor(value):
+        return value.detach().to("cpu", copy=True)
+    if isinstance(value, dict):
+        return {key: _snapshot(v) for key, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_snapshot(v) for v in value)
+    return value
 
 
 def _scaled_gradient(x: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:

@@ -219,6 +219,25 @@ def test_training_on_after_a_restored_state_equals_training_on_without_one(tmp_p
     assert not trainer.trainable_pixels(0).all()  # the reset history came along
 
 
+def test_a_state_is_a_snapshot_that_seeds_any_number_of_trainers_alike():
+    cameras = ring_cameras(6)
+    trainer = add_views(NeRFTrainer(SMALL, seed=3), cameras[:4])
+    trainer.train(6)
+    trainer.reset_region(*_box())
+    add_views(trainer, cameras[4:])
+    state = trainer.state_dict()
+    trainer.train(8)  # the trainer, then each twin, trains on: none of them may change the state
+    twins = []
+    for _ in range(2):
+        twin = NeRFTrainer(SMALL, seed=0)
+        twin.load_state_dict(state)
+        twin.train(8)
+        twins.append(twin)
+    for a, b, c in zip(*(t.field.parameters() for t in (trainer, *twins)), strict=True):
+        assert torch.equal(a, b) and torch.equal(a, c)
+    assert torch.equal(trainer.rays_drawn, twins[1].rays_drawn)
+
+
 def test_a_state_loads_only_into_a_new_trainer_of_its_config():
     trainer = NeRFTrainer(SMALL, seed=0)
     add_views(trainer, ring_cameras(2))
