@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 import configs
-from datasets.heightmap import footprint_error, gt_heightmap, mesh_heightmap
+from datasets.heightmap import FOOTPRINT_M, footprint_error, gt_heightmap, mesh_heightmap
 from datasets.trajectory import capture_poses, intrinsics, view_poses
 from evonerf.camera import Camera
 from evonerf.config import Config
@@ -82,8 +82,8 @@ def main() -> None:
         if args.state is not None:
             torch.save(first.trainer.state_dict(), args.state)
     state = first.trainer.state_dict()
-    footprint = mesh_heightmap(objects[args.remove].world_mesh(), spec) > 0.005
-    kept = None if args.keep is None else mesh_heightmap(objects[args.keep].world_mesh(), spec) > 0.005
+    footprint = mesh_heightmap(objects[args.remove].world_mesh(), spec) > FOOTPRINT_M
+    kept = None if args.keep is None else mesh_heightmap(objects[args.keep].world_mesh(), spec) > FOOTPRINT_M
     before = table.boxes()
     table.world.remove(args.remove)
     boxes = reset_boxes(before, table.boxes(), config, None)

@@ -157,7 +157,7 @@ class NeRFConfig:
     """while a reset holds its cells open, the frames added since draw this many times their `frame_sampling` share of
     training rays: only they show what is left where the box was — our choice (python -m bench.reset, the loop's
     tables: the share of a removed object's footprint still over 1 cm high after 8 / 16 new frames, at 1 / 4 / 16:
-    seed 1's square bowl 19 / 7 / 8 % and 6 / 6 / 3 %, its plastic cup 100 / 100 / 98 % and 32 / 24 / 6 %, seed 2's
+    seed 1's square bowl 16 / 6 / 6 % and 5 / 5 / 3 %, its plastic cup 100 / 100 / 98 % and 32 / 24 / 5 %, seed 2's
     bowl 3 / 0 / 0 % and 0; a neighbour under a reset box of its own within 0.6 cm at each)"""
     depth_rank_weight: float = 0.0
     """weight of RGBGrasp's depth-rank loss against a relative-depth prior — 0 (off); RGBGrasp names no value"""
