@@ -315,9 +315,8 @@ class Session:
             due = force or time.monotonic() - self.last_checkpoint >= self.config.service.checkpoint_every_s
             if mark == self.checkpointed or not due:
                 return False
-            state = {name: getattr(self, name) for name in _CHECKPOINTED}
-            state["trainer"], state["held"] = self.trainer.state_dict(), [seq for seq, _, _ in self.held]
-            state = copy.deepcopy(state)
+            state = copy.deepcopy({name: getattr(self, name) for name in _CHECKPOINTED})
+            state["trainer"], state["held"] = self.trainer.state_dict(), [seq for seq, _, _ in self.held]  # copies
             self.checkpointed, self.last_checkpoint = mark, time.monotonic()
         buffer = io.BytesIO()
         torch.save(state, buffer)  # outside the lock: training goes on while it is written
