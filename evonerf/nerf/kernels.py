@@ -154,7 +154,10 @@ def encode_backward_table(x, grad_out, scales, res, dense, grad_table, accumulat
 
 @njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def encode_backward_input(x, table, grad_out, scales, res, dense, grad_x):
-    """Gradient of the loss with respect to the points (for camera refinement), parallel over points.
+    """Gradient of the loss with respect to the points (for camera refinement), parallel over blocks of points.
+
+    Level-major inside a block, as the forward: walking each point through all levels reads every level's table
+    for every point, and ran 7× slower than the forward (measured on 2^15 points).
 
     Args:
         x: (N, 3) float32. table: (L, T, F). grad_out: (N, L*F). grad_x: (N, 3) float32, written.
@@ -163,40 +166,38 @@ def encode_backward_input(x, table, grad_out, scales, res, dense, grad_x):
     n_levels, size, n_feat = table.shape
     mask = size - 1
     one = np.float32(1.0)
-    for i in prange(n):
-        go = grad_out[i].copy()
-        g0 = np.float32(0.0)
-        g1 = np.float32(0.0)
-        g2 = np.float32(0.0)
+    n_blocks = (n + _FWD_BLOCK - 1) // _FWD_BLOCK
+    for blk in prange(n_blocks):
+        start = blk * _FWD_BLOCK
+        stop = min(start + _FWD_BLOCK, n)
+        v = np.empty(8, np.float32)  # one corner's features · the output gradient, for each corner
+        for i in range(start, stop):
+            grad_x[i, 0] = 0.0
+            grad_x[i, 1] = 0.0
+            grad_x[i, 2] = 0.0
         for lev in range(n_levels):
             s = scales[lev]
             d = dense[lev]
             tab = table[lev]
-            a0, b0, a1, b1, a2, b2, w0, w1, w2 = _cell(x[i, 0], x[i, 1], x[i, 2], s, res[lev], d, mask)
-            h0 = np.float32(0.0)
-            h1 = np.float32(0.0)
-            h2 = np.float32(0.0)
-            for c in range(8):
-                idx = _corner(c, a0, b0, a1, b1, a2, b2, d, mask)
-                v = np.float32(0.0)
-                for f in range(n_feat):
-                    v += tab[idx, f] * go[lev * n_feat + f]
-                c0 = w0 if c & 1 else one - w0
-                c1 = w1 if c & 2 else one - w1
-                c2 = w2 if c & 4 else one - w2
-                if not c & 1:
-                    v0 = -v
-                else:
-                    v0 = v
-                h0 += v0 * c1 * c2
-                h1 += (v if c & 2 else -v) * c0 * c2
-                h2 += (v if c & 4 else -v) * c0 * c1
-            g0 += h0 * s
-            g1 += h1 * s
-            g2 += h2 * s
-        grad_x[i, 0] = g0
-        grad_x[i, 1] = g1
-        grad_x[i, 2] = g2
+            for i in range(start, stop):
+                a0, b0, a1, b1, a2, b2, w0, w1, w2 = _cell(x[i, 0], x[i, 1], x[i, 2], s, res[lev], d, mask)
+                # each axis's derivative: the bilinear blend, over the other two axes, of the differences across it
+                for c in range(8):
+                    idx = _corner(c, a0, b0, a1, b1, a2, b2, d, mask)
+                    acc = np.float32(0.0)
+                    for f in range(n_feat):
+                        acc += tab[idx, f] * grad_out[i, lev * n_feat + f]
+                    v[c] = acc
+                u0, u1, u2 = one - w0, one - w1, one - w2
+                grad_x[i, 0] += s * (
+                    u2 * (u1 * (v[1] - v[0]) + w1 * (v[3] - v[2])) + w2 * (u1 * (v[5] - v[4]) + w1 * (v[7] - v[6]))
+                )
+                grad_x[i, 1] += s * (
+                    u2 * (u0 * (v[2] - v[0]) + w0 * (v[3] - v[1])) + w2 * (u0 * (v[6] - v[4]) + w0 * (v[7] - v[5]))
+                )
+                grad_x[i, 2] += s * (
+                    u1 * (u0 * (v[4] - v[0]) + w0 * (v[5] - v[1])) + w1 * (u0 * (v[6] - v[2]) + w0 * (v[7] - v[3]))
+                )
 
 
 @njit(parallel=True, fastmath=True, cache=True, nogil=True)

@@ -73,28 +73,29 @@ class OccupancyGrid(nn.Module):
     def cell_size(self) -> float:
         return self.box_size / self.resolution
 
-    def cell_centres(self) -> torch.Tensor:
-        """(G³, 3) world centres, flat in [ix, iy, iz] order."""
+    def cell_centres(self, cells: torch.Tensor | None = None) -> torch.Tensor:
+        """(G³, 3) world centres, flat in [ix, iy, iz] order; or (C, 3), those of the flat cell indices `cells`."""
         g = self.resolution
-        idx = torch.arange(g, device=self.values.device, dtype=torch.float32)
-        ix, iy, iz = torch.meshgrid(idx, idx, idx, indexing="ij")
-        return (torch.stack([ix, iy, iz], -1).reshape(-1, 3) + 0.5) * self.cell_size + self.box_lo
+        if cells is None:
+            cells = torch.arange(g**3, device=self.values.device)
+        ijk = torch.stack([cells // (g * g), (cells // g) % g, cells % g], -1).float()
+        return (ijk + 0.5) * self.cell_size + self.box_lo
 
     @torch.no_grad()
     def mark_visible(self, K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int) -> int:
         """Make the cells whose centre projects into this image eligible; returns how many were new."""
-        centres = self.cell_centres().double()
+        candidates = (self.allowed & (self.values == UNSEEN)).reshape(-1).nonzero()[:, 0]  # not every cell
+        centres = self.cell_centres(candidates).double()
         T_cam_world = torch.linalg.inv(torch.as_tensor(T_world_cam, dtype=torch.float64, device=centres.device))
         p = centres @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
         K = torch.as_tensor(K, dtype=torch.float64, device=centres.device)
         uv = p @ K.T
         z = p[:, 2]
         u, v = uv[:, 0] / z.clamp(min=1e-9), uv[:, 1] / z.clamp(min=1e-9)
-        seen = (z > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        new = seen.reshape(self.values.shape) & (self.values == UNSEEN) & self.allowed
-        self.values[new] = 0.0
-        self.pending |= new
-        return int(new.sum())
+        new = candidates[(z > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)]
+        self.values.view(-1)[new] = 0.0
+        self.pending.view(-1)[new] = True
+        return int(new.numel())
 
     @torch.no_grad()
     def update(

@@ -125,8 +125,11 @@ class NeRFTrainer:
         betas = (config.adam_beta1, config.adam_beta2)
         self.optimizer = FusedAdam(params, lr=config.lr, betas=betas, eps=config.adam_eps)
         self.pose_deltas: list[nn.Parameter] = []
-        self.camera_optimizer = torch.optim.Adam([torch.zeros(0)], lr=config.camera_lr, betas=betas, eps=1e-8)
-        self.camera_optimizer.param_groups.clear()
+        # one parameter group that every frame's correction joins: one multi-tensor update a step, not one a frame
+        self.camera_optimizer = torch.optim.Adam(
+            [torch.zeros(0)], lr=config.camera_lr, betas=betas, eps=1e-8, foreach=True
+        )
+        self.camera_optimizer.param_groups[0]["params"].clear()
         self.images: list[torch.Tensor] = []
         self.Ks: list[torch.Tensor] = []
         self.poses: list[torch.Tensor] = []
@@ -177,7 +180,7 @@ class NeRFTrainer:
         self._poses = torch.stack(self.poses)
         delta = nn.Parameter(torch.zeros(6, device=self.device))
         self.pose_deltas.append(delta)
-        self.camera_optimizer.add_param_group({"params": [delta]})
+        self.camera_optimizer.param_groups[0]["params"].append(delta)
         self.grid.mark_visible(camera.K, camera.T_world_cam, camera.width, camera.height)
         self._add_frame_state(image, relative_depth)
         return self.n_frames - 1
@@ -206,15 +209,16 @@ class NeRFTrainer:
 
     def _frame_poses(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Refined rotation (R, 3, 3) and centre (R, 3) of each frame index in `frames`."""
-        poses = self._poses[frames]
         if not self.config.refine_cameras:
+            poses = self._poses[frames]
             return poses[:, :3, :3], poses[:, :3, 3]
+        # every frame's refined pose once, then each ray's: a batch has far more rays than there are frames
+        deltas = torch.stack(self.pose_deltas)
+        R0 = self._poses[:, :3, :3]
+        R = R0 @ so3_exp(deltas[:, :3])
+        t = self._poses[:, :3, 3] + (R0 @ deltas[:, 3:, None])[..., 0]
         # index_select, not tensor[index]: the latter's CPU float32 backward adds with atomics (run-to-run noise).
-        deltas = torch.stack(self.pose_deltas).index_select(0, frames)
-        dR = so3_exp(deltas[:, :3])
-        R = poses[:, :3, :3] @ dR
-        t = poses[:, :3, 3] + (poses[:, :3, :3] @ deltas[:, 3:, None])[..., 0]
-        return R, t
+        return R.index_select(0, frames), t.index_select(0, frames)
 
     # -- training -------------------------------------------------------------------------------
     def _density(self, x_world: torch.Tensor) -> torch.Tensor:
@@ -385,7 +389,7 @@ class NeRFTrainer:
     def _add_frame_state(self, image: np.ndarray, relative_depth: np.ndarray | None) -> None:
         h, w, _ = image.shape
         self._trainable.append(torch.ones(h, w, dtype=torch.bool, device=self.device))
-        self._trainable_stack = torch.stack(self._trainable)
+        self._index_trainable()
         self.rays_drawn = torch.cat([self.rays_drawn, torch.zeros(1, device=self.device)])
         if relative_depth is None and self.depth_prior is not None:
             relative_depth = self.depth_prior(image)
@@ -399,6 +403,14 @@ class NeRFTrainer:
             nan = torch.full((h, w), math.nan, device=self.device)
             self._relative_depths = torch.stack([nan if d is None else d for d in self.relative_depths])
 
+    def _index_trainable(self) -> None:
+        """Each frame's trainable pixels as flat indices into the stacked frames, frame by frame: `_sample_pixels`
+        draws a pixel of frame f as `_trainable_index[_trainable_start[f] + k]`, k uniform below its count."""
+        flat = torch.stack(self._trainable).reshape(self.n_frames, -1)
+        self._trainable_count = flat.sum(1)
+        self._trainable_start = torch.cumsum(self._trainable_count, 0) - self._trainable_count
+        self._trainable_index = flat.reshape(-1).nonzero()[:, 0]
+
     def trainable_pixels(self, index: int) -> torch.Tensor:
         """(H, W) bool: the pixels of frame `index` that still train (False where they saw a reset box)."""
         return self._trainable[index]
@@ -406,7 +418,7 @@ class NeRFTrainer:
     def frame_weights(self) -> torch.Tensor:
         """(N,) probability that a training ray comes from each frame (`frame_sampling`'s rule; the frames after a
         reset weigh `reset_frame_weight` times more while its cells are held open)."""
-        n_trainable = self._trainable_stack.reshape(self.n_frames, -1).sum(1).float()
+        n_trainable = self._trainable_count.float()
         if self.config.frame_sampling == "least_seen":
             weights = 1.0 / (1.0 + self.rays_drawn / n_trainable.clamp(min=1.0))
         else:
@@ -420,11 +432,11 @@ class NeRFTrainer:
 
     def _sample_pixels(self, n: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Frame, column and row (each (n,)) of training rays: frames by `frame_weights`, trainable pixels uniform."""
-        h, w = self._trainable_stack.shape[1:]
-        trainable = self._trainable_stack.reshape(self.n_frames, -1).float()
-        per_pixel = (self.frame_weights() / trainable.sum(1).clamp(min=1.0))[:, None] * trainable
-        flat = torch.multinomial(per_pixel.reshape(-1), n, replacement=True, generator=self.generator)
-        frames, pixel = flat // (h * w), flat % (h * w)
+        h, w = self._trainable[0].shape
+        frames = torch.multinomial(self.frame_weights(), n, replacement=True, generator=self.generator)
+        count = self._trainable_count[frames]
+        k = (torch.rand(n, generator=self.generator, device=self.device) * count).long().minimum(count - 1)
+        pixel = self._trainable_index[self._trainable_start[frames] + k] - frames * (h * w)
         self.rays_drawn += torch.bincount(frames, minlength=self.n_frames).float()
         return frames, pixel % w, pixel // w
 
@@ -461,7 +473,7 @@ class NeRFTrainer:
             t_near, t_far = ray_aabb(origins, dirs, lo, hi)
             self._trainable[i] &= ~(t_far > t_near).reshape(self._trainable[i].shape)
         if self.images:
-            self._trainable_stack = torch.stack(self._trainable)
+            self._index_trainable()
         return int(inside.sum())
 
     def _hold_reset_cells_open(self) -> None:
@@ -701,7 +713,7 @@ class NeRFTrainer:
                 delta.copy_(saved)
         self._trainable = [t.to(self.device) for t in state["trainable"]]
         if self._trainable:
-            self._trainable_stack = torch.stack(self._trainable)
+            self._index_trainable()
         self.rays_drawn = state["rays_drawn"].to(self.device)
         self._open_cells = state["open_cells"].to(self.device)
         self._open_until = int(state["open_until"])

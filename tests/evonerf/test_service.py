@@ -21,6 +21,7 @@ from evonerf.cli import main
 from evonerf.client import Client, ServiceError
 from evonerf.config import Config
 from evonerf.declutter.remote import LocalService
+from evonerf.nerf.trainer import NeRFTrainer
 from radnet.model import RadNet
 
 with warnings.catch_warnings():
@@ -34,12 +35,9 @@ W, H, K = CAMERAS[0].width, CAMERAS[0].height, CAMERAS[0].K
 TINY = {
     "heightmap": {"size_px": 32, "metres_per_px": 0.018},
     "radnet": LOOP_TINY["radnet"],
-    # the sparsity these 40 steps on 4 views were written for: at the cpu preset's lighter one the untrained net's fresh
-    # plan on this tiny 32² heightmap came out empty (no top-down fit valid), which three tests need a grasp of; and
-    # floaters kept: the fits that plan stand on fog columns 0.25-0.3 m up (the floater rule has its own test); and
-    # the ring's exact poses left unrefined: with the gauge held, 4 frames' corrections moved those columns off the plan
-    "nerf": {**LOOP_TINY["nerf"], "sparsity_weight": 0.003, "floater_gap_m": 0.0, "refine_cameras": False},
+    "nerf": LOOP_TINY["nerf"],
     "planner": {"min_confidence": 0.0},
+    "grasps": {"gripper": {"max_width_m": 0.08, "palm_width_m": 0.1}},  # jaws that open over two 1.8 cm pixels
     "service": {"plan_every_steps": 4, "checkpoint_every_s": 0.2, "max_upload_bytes": 400_000, "change_frames": 2},
 }
 
@@ -76,6 +74,19 @@ def _frame(seed: int = 0, image=None, pose=None, encoding="npy") -> dict:
 
 
 @pytest.fixture()
+def a_block_is_seen(monkeypatch):
+    """Every session's heightmap shows one block, 2 × 2 pixels and 6 cm high, at the table's centre, so its plan has a
+    grasp: the analytic sphere is wider than any jaws open, and what 40 steps of 4 views leave besides it (fog columns
+    an untrained net may plan on) changes with every random draw of the engine."""
+
+    def render_heightmap(self, grid_xy, table_z_m=0.0):
+        x, y = grid_xy
+        return np.where((np.abs(x) < 0.018) & (np.abs(y) < 0.018), 0.06, 0.0).astype(np.float32)
+
+    monkeypatch.setattr(NeRFTrainer, "render_heightmap", render_heightmap)
+
+
+@pytest.fixture()
 def api(tmp_path):
     config = _config()
     service = Service(tmp_path / "state", config, _net())
@@ -90,7 +101,7 @@ def _session(client, background=False, **extra) -> tuple[str, dict]:
     return reply.json()["session_id"], {"X-Session-Key": reply.json()["session_key"]}
 
 
-def test_a_round_over_http_frames_train_plan_outcome(api):
+def test_a_round_over_http_frames_train_plan_outcome(api, a_block_is_seen):
     client, service = api
     sid, key = _session(client)
     for view in range(4):
@@ -115,7 +126,7 @@ def test_a_round_over_http_frames_train_plan_outcome(api):
     assert again.status_code == 422 and again.json()["field"] == "grasp_id"  # reported once
 
 
-def test_the_table_frame_turns_poses_in_and_grasps_out(api):
+def test_the_table_frame_turns_poses_in_and_grasps_out(api, a_block_is_seen):
     client, service = api
     T_world_table = np.eye(4)
     T_world_table[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
@@ -217,7 +228,7 @@ def test_serve_refuses_a_public_address_without_a_token(tmp_path, capsys, monkey
     assert "--token" in capsys.readouterr().err
 
 
-def test_an_outcome_without_boxes_resets_the_footprint_then_detects_changes(api):
+def test_an_outcome_without_boxes_resets_the_footprint_then_detects_changes(api, a_block_is_seen):
     client, service = api
     sid, key = _session(client)
     for view in range(4):
