@@ -658,8 +658,8 @@ class NeRFTrainer:
         return trainer
 
     # -- everything learned, to resume from -----------------------------------------------------
-    STATE_VERSION = 2
-    """version of `state_dict`'s layout"""
+    STATE_VERSION = 3
+    """version of `state_dict`'s layout (3: the cameras' corrections share one optimiser parameter group)"""
 
     def state_dict(self) -> dict:
         """Everything the trainer has learned: frames, refined poses, field, occupancy grid, optimiser moments,
