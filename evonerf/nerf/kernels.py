@@ -157,7 +157,7 @@ def encode_backward_input(x, table, grad_out, scales, res, dense, grad_x):
     """Gradient of the loss with respect to the points (for camera refinement), parallel over blocks of points.
 
     Level-major inside a block, as the forward: walking each point through all levels reads every level's table
-    for every point, and ran 7× slower than the forward (measured on 2^15 points).
+    for every point, and took 19.5 against 11.1 ms on 2^15 points (best of 40; the forward takes about 6).
 
     Args:
         x: (N, 3) float32. table: (L, T, F). grad_out: (N, L*F). grad_x: (N, 3) float32, written.
