@@ -9,7 +9,7 @@ radnet:                       # a quarter of the default widths, the U-Net on th
   rotation_widths: [2, 4, 8, 16]
 train:
   precision: auto              # bf16-mixed on a CPU with AMX (3x faster steps), float32 without bfloat16 arithmetic (bf16 18x slower there; python -m bench.radnet)
-nerf:                         # sized for 2 cores: 1000 steps of 21 glass views at 320x180 in 1-2 minutes (57-119 s a fit alone on an AMD EPYC, python -m bench.depth, seeds 201-210); the occupancy grid is Instant-NGP's 128 cells a side (64 took the same 58 s median fit at 160x90, objects 1.1 vs 0.9 cm, heightmap 1.13 vs 1.06 cm; seeds 201-205)
+nerf:                         # sized for 2 cores: 1000 steps of 21 glass views at 320x180 in about a minute (63 s for seed 208 alone on an AMD EPYC, evonerf nerf fit; 57-119 s over seeds 201-210 on the engine before s35); the occupancy grid is Instant-NGP's 128 cells a side (64 took the same 58 s median fit at 160x90, objects 1.1 vs 0.9 cm, heightmap 1.13 vs 1.06 cm; seeds 201-205)
   rays_per_batch: 1024
   max_samples_per_batch: 32768
   cone_angle: 0.004            # Instant-NGP's default, as rendering: at Evo-NeRF's 0.04 a training step 0.55 m out is 2.2 cm and glass walls blur (python -m bench.depth, seeds 201-205: objects 1.8 -> 1.0 cm, heightmap 2.1 -> 1.2 cm; 46 -> 76 s for 1000 steps)
@@ -21,5 +21,5 @@ nerf:                         # sized for 2 cores: 1000 steps of 21 glass views 
   steps: 1000
 dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
   n_views: 24
-declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.06-0.09 s a step (python -m bench.depth)
+declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.05-0.065 s a step (evonerf nerf fit on seed 208 alone: 63 s for 1000 steps, 47-49 ms a step after the grid's warm-up)
   early_stop_every: 8           # a 128² heightmap render + Rad-Net costs several NeRF steps' time on 2 cores: 6 checks a pass
