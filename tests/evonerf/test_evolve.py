@@ -125,6 +125,23 @@ def test_frames_after_a_reset_draw_more_rays_while_its_cells_are_held_open():
     torch.testing.assert_close(trainer.frame_weights(), least_seen())
 
 
+def test_training_rays_come_from_trainable_pixels_uniformly_and_from_frames_by_their_weights():
+    cameras = ring_cameras(4)
+    trainer = add_views(NeRFTrainer(SMALL, seed=0), cameras)
+    trainer.reset_region(*_box())  # frames lose the pixels that look through the box, each its own
+    trainable = torch.stack([trainer.trainable_pixels(i) for i in range(4)])
+    assert (trainable.reshape(4, -1).sum(1) < trainable[0].numel()).all()
+    weights = trainer.frame_weights()
+    frames, cols, rows = trainer._sample_pixels(200_000)
+    assert trainable[frames, rows, cols].all()
+    torch.testing.assert_close(torch.bincount(frames, minlength=4) / 200_000, weights, atol=0.005, rtol=0)
+    for f in range(4):  # uniform over the frame's trainable pixels: their mean row and column
+        rows_f, cols_f = trainable[f].nonzero(as_tuple=True)
+        drawn = frames == f
+        assert abs(rows[drawn].float().mean() - rows_f.float().mean()) < 0.3
+        assert abs(cols[drawn].float().mean() - cols_f.float().mean()) < 0.3
+
+
 @pytest.mark.slow
 def test_after_a_reset_the_removed_objects_footprint_renders_as_table(fitted):
     trainer, new_images, new_cameras = fitted
