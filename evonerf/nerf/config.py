@@ -104,7 +104,10 @@ class NeRFConfig:
     max_samples_per_batch: int = 262144
     """cap on ray samples per step; rays are dropped beyond it — 2^18, Instant-NGP's target batch"""
     huber_delta: float = 0.1
-    """threshold of the Huber photometric loss, colour units — our choice"""
+    """threshold of the Huber photometric loss after the occupancy grid's warm-up (`grid_warmup_steps`), colour units
+    — our choice"""
+    huber_delta_warmup: float = 0.1
+    """the threshold during the grid's warm-up, while the field finds the scene — our choice"""
     background: Literal["random", "black", "learned"] = "random"
     """colour behind each training ray: random (Instant-NGP, for images with alpha), black, or learned from the
     view direction (for RGB captures whose sky and far table lie outside the scene box)"""

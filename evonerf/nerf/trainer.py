@@ -351,7 +351,7 @@ class NeRFTrainer:
         else:
             background = torch.zeros(n_rays, 3, device=self.device)
         rgb = rgb + (1.0 - opacity) * self._colour_behind(origins, dirs, table_distance(cfg, origins, dirs), background)
-        loss = huber(rgb, target, cfg.huber_delta)
+        loss = huber(rgb, target, cfg.huber_delta_warmup if self.step < cfg.grid_warmup_steps else cfg.huber_delta)
         if cfg.sparsity_weight:  # fog costs little colour but ends 0.9-transmittance depth early
             loss = loss + cfg.sparsity_weight * (ray_sigmas * (t_ends - t_starts)).mean()
         if cfg.distortion_weight:  # one compact stretch of weight per ray: no fog in front of the surface

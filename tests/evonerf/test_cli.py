@@ -30,15 +30,15 @@ def test_help_shows_what_the_preset_runs_and_help_all_the_rest(capsys, tmp_path)
     short = capsys.readouterr().out
     flat = " ".join(short.split())
     assert "--nerf.rays-per-batch" in flat and "[cpu: 1024]" in flat  # the cpu preset's value, not the dataclass's
-    assert "--nerf.huber-delta" not in flat and "more options take the papers' defaults" in flat
+    assert "--nerf.adam-eps" not in flat and "more options take the papers' defaults" in flat
     assert len(short.splitlines()) < 120
     with pytest.raises(SystemExit):
         main(["nerf", "fit", "--preset", "paper", "--help-all"])
     flat = " ".join(capsys.readouterr().out.split())
-    assert "--nerf.huber-delta" in flat and "[paper: 4096]" in flat
-    argv = ["nerf", "fit", str(tmp_path / "x"), "--out", str(tmp_path / "y"), "--nerf.huber-delta", "0.5"]
+    assert "--nerf.adam-eps" in flat and "[paper: 4096]" in flat
+    argv = ["nerf", "fit", str(tmp_path / "x"), "--out", str(tmp_path / "y"), "--nerf.adam-eps", "0.5"]
     assert main(argv) == 2  # a hidden option is still an option: the error is the missing folder
-    assert "huber" not in capsys.readouterr().err
+    assert "adam" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", [["declutter"], ["predict"], ["train"]])

@@ -245,3 +245,17 @@ def test_tv_points_are_drawn_only_while_tv_acts(monkeypatch):
         drawn.clear()
         trainer.train(5)
         assert len(drawn) == expected, (weight, start)
+
+
+def test_the_photometric_loss_turns_robust_after_the_grids_warm_up(monkeypatch):
+    import evonerf.nerf.trainer as trainer_module
+
+    deltas = []
+    real_huber = trainer_module.huber
+    monkeypatch.setattr(trainer_module, "huber", lambda p, t, delta: deltas.append(delta) or real_huber(p, t, delta))
+    camera = ring_cameras(2)[0]
+    config = dataclasses.replace(SMALL, grid_warmup_steps=3, huber_delta_warmup=0.1, huber_delta=0.01)
+    trainer = NeRFTrainer(config, seed=0)
+    trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    trainer.train(5)
+    assert deltas == [0.1, 0.1, 0.1, 0.01, 0.01]
