@@ -90,7 +90,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000, help="NeRF steps per fit")
     parser.add_argument("overrides", nargs="*", help="after --: config options, e.g. --nerf.tv-weight 0")
     args = parser.parse_args()
-    scene_options = _split(args.overrides, ("scene", "render", "trajectory", "seed"))
+    # `--seed` goes to the fit alone: a scene's seed is its name
+    scene_options = _split(args.overrides, ("scene", "render", "trajectory"))
     fit_options = _split(args.overrides, ("nerf", "heightmap", "device", "seed"))
     folders = list(args.captures)
     for seed in args.seeds:
