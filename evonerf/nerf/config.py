@@ -79,6 +79,8 @@ class NeRFConfig:
     """steps between occupancy-grid updates — 16, Instant-NGP"""
     grid_warmup_steps: int = 256
     """steps during which every update evaluates all cells — 256, Instant-NGP"""
+    grid_open_steps: int = 0
+    """steps from the start during which every seen cell stays occupied whatever the grid reads — 0, Instant-NGP"""
     grid_sample_fraction: float = 0.25
     """after warm-up, an update evaluates this fraction of cells uniformly and as many occupied — 1/4, Instant-NGP"""
     lr: float = 0.02

@@ -229,6 +229,11 @@ class NeRFTrainer:
         self.grid.update(
             self._density, self.step < self.config.grid_warmup_steps, self.config.grid_sample_fraction, self.generator
         )
+        if self.step < self.config.grid_open_steps:
+            # An untrained field reads near-uniform density, so the grid's rule (below the mean of all cells) can
+            # prune the cells of a faint glass before it has been fitted; no ray samples them again (seed 208,
+            # fit seed 1: 15 055 → 813 occupied cells at step 32, both bulbs lost for good).
+            self.grid.occupied |= self.grid.values != UNSEEN
         self._hold_reset_cells_open()
 
     def train(self, steps: int, progress: bool = False) -> dict:

@@ -259,3 +259,23 @@ def test_the_photometric_loss_turns_robust_after_the_grids_warm_up(monkeypatch):
     trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
     trainer.train(5)
     assert deltas == [0.1, 0.1, 0.1, 0.01, 0.01]
+
+
+def test_the_grid_prunes_no_cell_until_the_field_has_trained_on_it():
+    camera = ring_cameras(2)[0]
+    config = dataclasses.replace(SMALL, grid_open_steps=3, grid_update_every=1)
+    trainer = NeRFTrainer(config, seed=0)
+    trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
+    grid = trainer.grid
+    seen = grid.values != -1.0
+
+    def by_the_rule():
+        return seen & (grid.values > min(grid.threshold, float(grid.values[seen].mean())))
+
+    for _ in range(3):  # each step's update is held open: every seen cell, though the rule would prune some
+        trainer.train(1)
+        assert torch.equal(grid.occupied, seen)
+        assert not torch.equal(by_the_rule(), seen)
+    trainer.train(2)  # then the grid's own rule
+    assert torch.equal(grid.occupied, by_the_rule())
+    assert grid.occupied.sum() < seen.sum()
