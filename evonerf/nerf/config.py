@@ -81,10 +81,6 @@ class NeRFConfig:
     """steps during which every update evaluates all cells — 256, Instant-NGP"""
     grid_open_steps: int = 0
     """steps from the start during which every seen cell stays occupied whatever the grid reads — 0, Instant-NGP"""
-    level_ramp_steps: int = 0
-    """steps over which the hash levels open, coarsest first: 4 of them at the start, one more every
-    ramp / (levels − 4) steps (coarse to fine, as Neuralangelo, Li et al. 2023) — 0, Instant-NGP: all from the start
-    (500 on the cpu preset moved depth by what a reseeding does, no grasp more: README, tried, not kept)"""
     grid_sample_fraction: float = 0.25
     """after warm-up, an update evaluates this fraction of cells uniformly and as many occupied — 1/4, Instant-NGP"""
     lr: float = 0.02

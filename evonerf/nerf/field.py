@@ -150,22 +150,11 @@ class NeRFField(nn.Module):
         self.table_texture = (
             TableTexture(self.box, config.table_texture_resolution, generator) if config.table == "known" else None
         )
-        # Each hash level's weight on its features, 1 = open (`open_levels`); kept with the field, so a field
-        # saved part-way through a coarse-to-fine ramp renders as it trained.
-        self.register_buffer("level_weights", torch.ones(config.num_levels))
         if generator is not None:
             init_linear_(self, generator)
 
-    def open_levels(self, count: float) -> None:
-        """Let the density see the coarsest `count` hash levels (a fraction opens the next one part-way)."""
-        levels = torch.arange(self.config.num_levels, device=self.level_weights.device)
-        self.level_weights.copy_((count - levels).clamp(0.0, 1.0))
-
     def _density_and_geo(self, x_world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        features = self.encoding(self.box.normalise(x_world))
-        if bool((self.level_weights < 1).any()):
-            features = features * self.level_weights.repeat_interleave(self.config.features_per_level)
-        h = self.density_mlp(features)
+        h = self.density_mlp(self.encoding(self.box.normalise(x_world)))
         return trunc_exp(h[:, 0]), h[:, 1:]
 
     def background(self, dirs: torch.Tensor) -> torch.Tensor:

@@ -44,10 +44,6 @@ log = logging.getLogger(__name__)
 _STAGE_STEPS = 32
 """Marching steps evaluated per stage when rendering, between early-termination checks."""
 
-COARSE_LEVELS = 4
-"""Hash levels open from the first step of a coarse-to-fine ramp (`nerf.level_ramp_steps`) — our choice: at the
-default resolutions the coarsest four are 17–44 cells across the 2 m box, cells of 4.5–12 cm, a glass's size."""
-
 
 def occupiable_boxes(config: NeRFConfig) -> list[tuple[np.ndarray, np.ndarray]]:
     """World boxes (box_min, box_max) where `nerf.occupiable: table_top` lets density be: the workspace column on
@@ -250,8 +246,6 @@ class NeRFTrainer:
         bar = tqdm(range(steps), desc="nerf", disable=not progress, leave=False)
         for _ in bar:
             start = time.perf_counter()
-            if self.config.level_ramp_steps:
-                self._open_levels()
             if self.step % self.config.grid_update_every == 0 or self.grid.pending.any():
                 self.update_grid()
             stats = self._train_step()
@@ -260,11 +254,6 @@ class NeRFTrainer:
             if progress and self.step % 10 == 0:
                 bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.1f}")
         return stats
-
-    def _open_levels(self) -> None:
-        """Coarse to fine: the field's finer hash levels open one by one over the first `level_ramp_steps`."""
-        coarse, levels = COARSE_LEVELS, self.config.num_levels
-        self.field.open_levels(coarse + (levels - coarse) * min(1.0, self.step / self.config.level_ramp_steps))
 
     def _sample_rays(self, n: int) -> tuple[torch.Tensor, ...]:
         dev = self.device
@@ -627,9 +616,8 @@ class NeRFTrainer:
         )
 
     # -- the fitted field on disk ---------------------------------------------------------------
-    FIELD_VERSION = 4
-    """version of the file `save_field` writes (2: the occupancy grid keeps its allowed region; 3: the table;
-    4: the hash levels' weights)"""
+    FIELD_VERSION = 3
+    """version of the file `save_field` writes (2: the occupancy grid keeps its allowed region; 3: the table)"""
 
     def save_field(self, path: str | Path) -> Path:
         """Write what rendering needs (config, field, occupancy grid, proposal sampler) to `path`, atomically.
@@ -675,9 +663,8 @@ class NeRFTrainer:
         return trainer
 
     # -- everything learned, to resume from -----------------------------------------------------
-    STATE_VERSION = 4
-    """version of `state_dict`'s layout (3: the cameras' corrections share one optimiser parameter group; 4: the
-    hash levels' weights)"""
+    STATE_VERSION = 3
+    """version of `state_dict`'s layout (3: the cameras' corrections share one optimiser parameter group)"""
 
     def state_dict(self) -> dict:
         """Everything the trainer has learned: frames, refined poses, field, occupancy grid, optimiser moments,

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from configs import InputError
 from evonerf.camera import Camera, look_at
-from evonerf.nerf.trainer import COARSE_LEVELS, NeRFTrainer, so3_exp
+from evonerf.nerf.trainer import NeRFTrainer, so3_exp
 from radnet.heightmap import HeightmapSpec
 
 
@@ -279,33 +279,3 @@ def test_the_grid_prunes_no_cell_until_the_field_has_trained_on_it():
     trainer.train(2)  # then the grid's own rule
     assert torch.equal(grid.occupied, by_the_rule())
     assert grid.occupied.sum() < seen.sum()
-
-
-def test_coarse_to_fine_keeps_the_fine_hash_levels_out_until_the_ramp_opens_them():
-    camera = ring_cameras(2)[0]
-    trainer = NeRFTrainer(dataclasses.replace(SMALL, level_ramp_steps=4), seed=0)
-    trainer.add_frame(render_view(camera)[0], camera.T_world_cam, camera.K)
-    field, table = trainer.field, trainer.field.encoding.table
-    x = torch.rand(256, 3, generator=torch.Generator().manual_seed(0)) * 0.4 - 0.2 + torch.tensor([0.0, 0.0, 0.1])
-
-    def density_moves_with_the_fine_levels() -> bool:
-        with torch.no_grad():
-            before = field.density(x).clone()
-            saved = table[COARSE_LEVELS:].clone()
-            table[COARSE_LEVELS:] += 0.5
-            moved = not torch.allclose(field.density(x), before)
-            table[COARSE_LEVELS:] = saved
-        return moved
-
-    table_before = table.detach().clone()
-    trainer.train(1)  # step 0: the coarsest four levels alone
-    assert not torch.equal(table[:COARSE_LEVELS], table_before[:COARSE_LEVELS])
-    assert torch.equal(table[COARSE_LEVELS:], table_before[COARSE_LEVELS:])  # no gradient reached the closed levels
-    assert not density_moves_with_the_fine_levels()
-    part_way = trainer.state_dict()
-    trainer.train(4)  # the ramp is over: every level open
-    assert torch.equal(field.level_weights, torch.ones(SMALL.num_levels))
-    assert density_moves_with_the_fine_levels()
-    reloaded = NeRFTrainer(trainer.config, seed=0)  # a field saved part-way renders as it trained
-    reloaded.load_state_dict(part_way)
-    assert reloaded.field.level_weights[COARSE_LEVELS:].sum() == 0
