@@ -5,7 +5,7 @@ fused Adam) timed in the same process as the plain-PyTorch yardstick `../shared/
 (skipped if absent). Training speed: `--steps` steps of the cpu preset on an analytic 52-view 160×90
 scene (a textured sphere on a checkered table, see tests/evonerf/nerf_scenes.py).
 
-    .venv/bin/python bench/nerf.py [--device cuda] [--steps 1000] [--skip-training]
+    .venv/bin/python -m bench.nerf [--device cuda] [--steps 1000] [--skip-training]
 """
 
 from __future__ import annotations
