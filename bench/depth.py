@@ -6,8 +6,8 @@ views, the heightmap's median error over the objects' footprints, the fraction o
 where it finds a surface (floaters), the fit's time, and whether the shipped Rad-Net's best grasp on
 that heightmap is centred on an object (`radnet_on_object`; over all folders, the share of them). Each
 object's own footprint and crest errors (`heightmap_objects`) are summed up by kind and how it rests
-(`by_object`: the objects' count and the medians of their median signed errors), so a figure says which
-glasses it stands on.
+(`by_object`: the objects' count, the medians of their median signed errors and of their contrast in the views,
+`datasets.contrast`), so a figure says which glasses it stands on and what the field could see them by.
 Options after `--` go to `evonerf nerf fit` and `evonerf scene render` as they are
 (`--nerf.tv-weight 0`, `--render.spp 64`), so each row of a comparison is one command.
 
@@ -70,6 +70,12 @@ def _radnet_on_object(run: Path, folder: Path) -> float | None:
     return float(footprint[max(v - 1, 0) : v + 2, max(u - 1, 0) : u + 2].any())
 
 
+def _median_of(records: list[dict], figure: str) -> float | None:
+    """Median of a figure over the records that have it (fits before `contrast` was measured lack it)."""
+    values = [r[figure] for r in records if r.get(figure) is not None]
+    return statistics.median(values) if values else None
+
+
 def _split(overrides: list[str], prefixes: tuple[str, ...]) -> list[str]:
     """The `--section.name value` pairs whose section the command reads."""
     picked = []
@@ -117,9 +123,8 @@ def main() -> None:
     aims = [r["radnet_on_object"] for r in rows.values() if r["radnet_on_object"] is not None]
     summary = {"tag": args.tag, "steps": args.steps, "overrides": args.overrides, "median": median}
     summary["radnet_on_object"] = sum(aims) / len(aims) if aims else None  # the share of scenes
-    errors = ("median_error_m", "crest_error_m")
     summary["by_object"] = {
-        k: {"objects": len(group)} | {f: statistics.median(o[f] for o in group) for f in errors}
+        k: {"objects": len(group)} | {f: _median_of(group, f) for f in ("median_error_m", "crest_error_m", "contrast")}
         for k, group in sorted(objects.items())
     }
     print(json.dumps(summary | {"scenes": rows}, indent=1))

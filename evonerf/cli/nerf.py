@@ -51,13 +51,22 @@ def _load_image(path: Path) -> np.ndarray:
 
 
 def _load_mask(path: Path) -> np.ndarray:
-    """Object-id mask (H, W) > 0 where an object is."""
+    """Object-id mask (H, W): each pixel's object id, 0 for the table and the background."""
     import cv2
 
     mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if mask is None:
         raise InputError(f"{path}: not a readable mask image")
-    return (mask if mask.ndim == 2 else mask[..., 0]) > 0
+    return mask if mask.ndim == 2 else mask[..., 0]
+
+
+def _contrasts(capture, scene_dir: Path) -> dict[int, float]:
+    """`object_contrast` over every view of the capture that has a mask."""
+    from datasets.contrast import object_contrast
+
+    frames = [f for f in capture.frames if f.mask_path and (scene_dir / f.mask_path).is_file()]
+    images = [_load_image(_resolve(scene_dir, f.file_path, (".png", ".jpg"))) for f in frames]
+    return object_contrast(images, [_load_mask(scene_dir / f.mask_path) for f in frames])
 
 
 def _resolve(folder: Path, name: str, suffixes: tuple[str, ...]) -> Path:
@@ -158,7 +167,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
             err = np.abs(out["depth"] - gt)
             on_object = np.zeros(gt.shape, bool)
             if frame.mask_path and (args.scene_dir / frame.mask_path).is_file():
-                on_object = _load_mask(args.scene_dir / frame.mask_path)
+                on_object = _load_mask(args.scene_dir / frame.mask_path) > 0
             object_err.append(err[np.isfinite(gt) & on_object])
             table_err.append(err[np.isfinite(gt) & ~on_object])
             panels.append(("|depth error| (m)", err))
@@ -182,6 +191,9 @@ def run(args: argparse.Namespace, config: Config) -> None:
         heightmap_err = footprint_error(heightmap, truth)
         floaters = floater_fraction(heightmap, truth)
         objects = object_errors(heightmap, scene, spec, config.nerf.depth_max_height_m)
+        contrast = _contrasts(capture, args.scene_dir)  # which glasses the field could see
+        for o in objects:
+            o["contrast"] = contrast.get(o["object_id"])
         panels += [("true heights (m)", truth), ("|error| (m)", np.abs(np.nan_to_num(heightmap, nan=0.0) - truth))]
     _picture(args.out / "heightmap.png", panels)
 
@@ -217,9 +229,10 @@ def run(args: argparse.Namespace, config: Config) -> None:
     )
     if objects:  # which glasses the footprint figure stands on
         print(
-            "heightmap by object (median signed error over its footprint / its crest): "
+            "heightmap by object (median signed error over its footprint / its crest; its contrast in the views): "
             + ", ".join(
                 f"{o['kind']} {o['resting']} {100 * o['median_error_m']:+.1f} / {100 * o['crest_error_m']:+.1f} cm"
+                + (f"; {o['contrast']:.2f}" if o["contrast"] is not None else "")
                 for o in objects
             )
         )
