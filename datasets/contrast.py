@@ -1,9 +1,9 @@
 """How much each object darkens what lies behind it in a capture's views: what a NeRF can see a glass by.
 
-A NeRF explains an image with density that absorbs and emits. A clear glass that leaves the table seen through it as
-bright as the table around it (a light bulb lying down: 0.9–1.0) gives it little to put density on, and the heightmap
-reads through it; one that darkens it by a quarter or more (an upright cup seen through both walls: 0.66–0.77) the
-field fills as a dark volume (README, "What the NeRF sees glass by").
+A NeRF explains an image with density that absorbs and emits. A clear glass that leaves the table seen through it
+about as bright as the table around it (the light bulbs lying down on seeds 201–210: 0.89–1.04) gives it little to
+put density on, and the heightmap reads through it; one that darkens it by a quarter or more (the upright cups,
+tumblers and tall glasses there: 0.66–0.75) the field fills as a dark volume (README, "What the field sees glass by").
 """
 
 from __future__ import annotations
