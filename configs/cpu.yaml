@@ -22,7 +22,8 @@ nerf:                         # sized for 2 cores: 1000 steps of 21 glass views 
   sparsity_weight: 0.0001      # L1 on σ·δt against fog, a third of the 0.0003 it was at huber 0.1, where the photometric gradient was about three times this one: at huber 0.01 throughout (no warm-up threshold), 0.0003 against 0.0001 read seeds 206-210's heightmap 2.18 against 1.05 cm (fit seed 0) and seeds 209, 210's 5.5 and 5.6 against 1.6 and 2.2 cm (fit seed 1): glass thinned away; at 0 floaters 9-16 % (160x90, README)
   render_chunk_rays: 4096
   steps: 1000
-dataset:                      # fewer rendered views than the 52 recorded ones, as Evo-NeRF B did
-  n_views: 24
+dataset:                      # the loop's capture: its 52 views, its clock, a heightmap at every check (datasets.stages)
+  n_views: 52
+  stage_every: 8
 declutter:                    # nerf_step_s stays the default 0.026 s: the simulated clock stands for a GPU (1000 steps a 52-view pass); 2 cores take ~0.05-0.065 s a step (evonerf nerf fit on seed 208 alone: 63 s for 1000 steps, 47-49 ms a step after the grid's warm-up)
   early_stop_every: 8           # a 128² heightmap render + Rad-Net costs several NeRF steps' time on 2 cores: 6 checks a pass

@@ -99,10 +99,13 @@ def render_capture(
     render: RenderConfig,
     rng: np.random.Generator,
     progress: bool = True,
+    n_frames: int | None = None,
 ) -> tuple[list[View], list[np.ndarray]]:
-    """Render `scene` along the trajectory; returns the views (at their true poses) and the recorded poses."""
+    """Render `scene` along the trajectory (its first `n_frames` views; None: all of them); returns the views (at
+    their true poses) and the recorded poses."""
     K = intrinsics(trajectory)
-    recorded, true = zip(*(view_poses(T, trajectory, rng) for T in capture_poses(trajectory)), strict=True)
+    planned = capture_poses(trajectory)[:n_frames]
+    recorded, true = zip(*(view_poses(T, trajectory, rng) for T in planned), strict=True)
     cameras = [Camera(K, T, trajectory.width_px, trajectory.height_px) for T in true]
     render_seed = int(rng.integers(2**31))
     renderer = SceneRenderer(scene, look, render)

@@ -37,7 +37,7 @@ from datasets.render import RenderConfig
 from datasets.scene import SceneConfig
 from datasets.trajectory import TrajectoryConfig
 from evonerf.nerf import flush_denormals
-from evonerf.nerf.config import NeRFConfig
+from evonerf.nerf.config import EvolveConfig, NeRFConfig
 from evonerf.pointcloud import CloudConfig
 from radnet.heightmap import HeightmapConfig
 from sixdof.config import SixDofConfig
@@ -78,6 +78,17 @@ class DatasetConfig:
     label_cache: str = ""
     """folder of cached library labels, shareable between datasets (keyed by mesh and config);
     empty: DATASET/labels"""
+    stage_every: int = 0
+    """0: the NeRF trains `nerf_steps` on all the views at once and one heightmap is kept (Evo-NeRF B); N >= 1:
+    the frames arrive as in the decluttering loop, `steps_per_frame` steps after each, and a heightmap is kept
+    every N frames and after the last (`datasets.stages`) — the loop checks every `declutter.early_stop_every`"""
+    steps_per_frame: int = 19
+    """NeRF steps after each frame when `stage_every` >= 1 — 19, the loop's clock: declutter.frame_interval_s /
+    declutter.nerf_step_s = 0.5 / 0.026 s"""
+    reset_frames: int = 24
+    """when `stage_every` >= 1: one object is then taken away, the NeRF reset over it, and this many frames (at
+    most `n_views`) of the changed table's next pass come in, a heightmap every `stage_every` — 24, our choice:
+    the loop's next pass may stop from its 8th frame; 0: no second pass"""
     sixdof: bool = False
     """also sample 6-DoF candidates on each scene's ground-truth cloud and label them on the true meshes
     (`sixdof_*` arrays, what `evonerf train --model sixdof` reads) — off: Rad-Net needs none"""
@@ -99,6 +110,7 @@ class GeneratorConfig:
     grasps: GraspConfig = field(default_factory=GraspConfig)
     heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)
     nerf: NeRFConfig = field(default_factory=NeRFConfig)
+    evolve: EvolveConfig = field(default_factory=EvolveConfig)
     cloud: CloudConfig = field(default_factory=CloudConfig)
     sixdof: SixDofConfig = field(default_factory=SixDofConfig)
 
@@ -243,7 +255,10 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
             store = _label_store(config, cache_dir) if meshes is not None else _new_label_store(config, None)
             grasps, quality, label_objects = label_scene(scene, store, spec)
         arrays: dict[str, np.ndarray] = {}
-        if config.dataset.depth_source == "nerf":
+        stages = None  # the facts of each kept NeRF state of a staged fit
+        if config.dataset.depth_source == "nerf" and config.dataset.stage_every > 0:
+            arrays, stages = _staged_arrays(scene, look, config, store, spec, render_seq, nerf_seq, seconds)
+        elif config.dataset.depth_source == "nerf":
             trajectory = dataclasses.replace(config.trajectory, n_views=config.dataset.n_views)
             with _timed(seconds, "render"):
                 views, clean = render_capture(
@@ -251,8 +266,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
                 )
             with _timed(seconds, "nerf"):
                 arrays["heightmap_nerf"] = _nerf_heightmap(views, clean, config, int(nerf_seq.generate_state(1)[0]))
-            picks = np.linspace(0, len(views) - 1, min(PREVIEW_VIEWS, len(views))).round().astype(int)
-            arrays["preview_rgb"] = np.stack([np.rint(views[i].rgb * 255).astype(np.uint8) for i in picks])
+            arrays["preview_rgb"] = _preview(views)
         if config.dataset.sixdof:
             with _timed(seconds, "sixdof"):
                 arrays.update(_sixdof_arrays(scene, config, np.random.default_rng(sixdof_seq)))
@@ -267,6 +281,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
                 "size_px": spec.size_px,
                 "centre_xy": list(spec.centre_xy),
                 "depth_source": config.dataset.depth_source,
+                "stages": stages,
                 "objects": [
                     {
                         "object_id": o.object_id,
@@ -297,6 +312,7 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
                 }
                 for o in scene.objects
             ],
+            stages=len(stages or ()),
             n_grasps=int(len(quality)),
             mean_quality=round(float(quality.mean()), 4) if len(quality) else 0.0,
         )
@@ -305,6 +321,46 @@ def generate_scene(root: str | Path, index: int, config_data: dict, objects_dir:
         entry.update(status="failed", error=f"{type(error).__name__}: {error}")
     entry["seconds"] = seconds
     return entry
+
+
+def _staged_arrays(scene, look, config, store, spec, render_seq, nerf_seq, seconds: dict) -> tuple[dict, list]:
+    """The record's arrays of an incremental fit (`datasets.stages`) — each stage's heightmap, and the table after
+    one object was taken away with its own ground truth and labels — and each stage's facts for `meta`."""
+    from datasets.heightmap import gt_heightmap
+    from datasets.labels import label_scene
+    from datasets.stages import PASS_COMPOSED, removed_scene, staged_heightmaps
+
+    removal_seq, fit_seq = nerf_seq.spawn(2)
+    removed = scene.objects[int(np.random.default_rng(removal_seq).integers(len(scene.objects)))].object_id
+    stages, views, fit_seconds = staged_heightmaps(
+        scene, look, config, np.random.default_rng(render_seq), int(fit_seq.generate_state(1)[0]), removed
+    )
+    seconds.update(fit_seconds)
+    composed = [s for s in stages if s.pass_index == PASS_COMPOSED]
+    arrays = {
+        "heightmap_nerf": composed[-1].heightmap_m,
+        "stages_heightmap_nerf": np.stack([s.heightmap_m for s in stages]),
+        "stages_pass": np.array([s.pass_index for s in stages], dtype=np.int8),
+        "preview_rgb": _preview(views),
+    }
+    facts = [{"pass": s.pass_index, "frames": s.frames, "frames_held": s.frames_held, "steps": s.steps} for s in stages]
+    if len(composed) < len(stages):
+        after = removed_scene(scene, removed)
+        grasps, quality, object_ids = label_scene(after, store, spec)
+        arrays.update(
+            heightmap_gt_after=gt_heightmap(after, spec, config.nerf.depth_max_height_m),
+            grasps_after=grasps.astype(np.float32),
+            quality_after=quality.astype(np.float32),
+            object_ids_after=object_ids,
+            removed_object_id=np.int32(removed),
+        )
+    return arrays, facts
+
+
+def _preview(views) -> np.ndarray:
+    """(PREVIEW_VIEWS, H, W, 3) uint8 of capture views spread over the trajectory."""
+    picks = np.linspace(0, len(views) - 1, min(PREVIEW_VIEWS, len(views))).round().astype(int)
+    return np.stack([np.rint(views[i].rgb * 255).astype(np.uint8) for i in picks])
 
 
 Job = tuple[str, int, dict, str | None]
@@ -382,6 +438,18 @@ def _coverage(objects: list[dict]) -> dict:
     }
 
 
+def _check(d: DatasetConfig) -> None:
+    """Refuse a dataset config that no scene could be made with, before any scene starts."""
+    if d.n_views < 1:
+        raise InputError(f"dataset.n_views must be at least 1, got {d.n_views}")
+    if d.stage_every < 0:
+        raise InputError(f"dataset.stage_every must be 0 (one heightmap) or a frame count, got {d.stage_every}")
+    if d.stage_every and d.steps_per_frame < 1:
+        raise InputError(f"dataset.steps_per_frame must be at least 1, got {d.steps_per_frame}")
+    if d.stage_every and d.reset_frames < 0:
+        raise InputError(f"dataset.reset_frames must be at least 0, got {d.reset_frames}")
+
+
 def generate(
     root: str | Path,
     n_scenes: int,
@@ -404,6 +472,7 @@ def generate(
     if n_scenes < 1:
         raise InputError(f"--scenes must be at least 1, got {n_scenes}")
     config = GeneratorConfig.of(config)
+    _check(config.dataset)
     config_data = configs.to_dict(config)
     info_path = root / "dataset.yaml"
     if info_path.is_file():

@@ -65,6 +65,29 @@ class MeshLibrary:
         mesh.metadata["library_mesh"] = f"{kind}/{index:02d}"  # kept by copies; scene records name it
         return mesh
 
+    def mesh(self, name: str) -> trimesh.Trimesh:
+        """The library mesh a scene record names (`wineglass/03`)."""
+        kind, _, index = name.partition("/")
+        try:
+            return self.meshes[kind][int(index)]
+        except (KeyError, ValueError, IndexError):
+            raise InputError(f"mesh {name!r} is not in this library (kinds {', '.join(self.meshes)})") from None
+
+    def scene(self, objects: list[dict]) -> Scene:
+        """The scene a dataset record's `meta["objects"]` describes, its meshes drawn from this library."""
+        return Scene(
+            [
+                SceneObject(
+                    o["object_id"],
+                    o["kind"],
+                    self.mesh(o["mesh"]),
+                    np.asarray(o["T_world_obj"], np.float64),
+                    o.get("stable_pose", 0),
+                )
+                for o in objects
+            ]
+        )
+
     def split(self, split: str) -> dict[str, list[trimesh.Trimesh]]:
         """The meshes a scene of `split` ("train" or "test") may place, by kind."""
         if split not in ("train", "test"):

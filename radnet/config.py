@@ -6,6 +6,7 @@ Kept free of torch and e2cnn imports so `evonerf.config` stays cheap to import.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 __all__ = ["RadNetConfig", "PredictConfig"]
 
@@ -43,6 +44,10 @@ class RadNetConfig:
     (14.4 cm at 4.5 mm/px, wider than the largest cup); pooling makes other sizes work (Evo-NeRF C.2)"""
     height_scale_m: float = 0.1
     """heights are divided by this before the first layer so inputs are O(1), metres — our choice"""
+    grasp_geometry: bool = True
+    """the rotation net also regresses, for each angle bin, the pad height above the table and the width the pads
+    close on that the labels found there (`RadNet.rotation_heads`), so the hand need not read them off a NeRF's
+    heightmap — our choice (Evo-NeRF's net has no such head); a checkpoint that does not name it has none"""
 
 
 @dataclass
@@ -65,3 +70,8 @@ class PredictConfig:
     Evo-NeRF B's ±0.2 m placement range plus 6 cm for half an object (the NeRF's fog gathers at the edges)"""
     peaks_per_grasp: int = 4
     """location peaks fitted per grasp asked for; peaks the hand cannot take are skipped — our choice"""
+    grasp_height: Literal["fit", "net"] = "net"
+    """how the hand takes a grasp: net — at the pad height and width a net with `radnet.grasp_geometry` predicts,
+    checked only where a NeRF's heightmap can be trusted (`radnet.hand.place_top_down`: table, palm, stroke); fit —
+    the heightmap's own fit (`radnet.hand.fit_top_down`), as the labels were made; a net without the geometry
+    head always fits — our choice"""

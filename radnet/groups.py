@@ -50,12 +50,12 @@ def regular_type(order: int, n: int) -> enn.FieldType:
     return enn.FieldType(gs, [gs.regular_repr] * n)
 
 
-def quotient_type(order: int, subgroup_order: int) -> enn.FieldType:
-    """One quotient field C_order / C_subgroup_order: `order // subgroup_order` channels, rolled by rotations."""
+def quotient_type(order: int, subgroup_order: int, n: int = 1) -> enn.FieldType:
+    """`n` quotient fields C_order / C_subgroup_order: `order // subgroup_order` channels each, rolled by rotations."""
     if order % subgroup_order:
         raise ValueError(f"C{subgroup_order} is not a subgroup of C{order}")
     gs = gspace(order)
-    return enn.FieldType(gs, [gs.quotient_repr(subgroup_order)])
+    return enn.FieldType(gs, [gs.quotient_repr(subgroup_order)] * n)
 
 
 def n_bins(order: int, subgroup_order: int) -> int:

@@ -18,7 +18,7 @@ import numpy as np
 from configs import InputError
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 
-__all__ = ["GripperConfig", "FitConfig", "FittedGrasps", "fit_top_down", "check_gripper"]
+__all__ = ["GripperConfig", "FitConfig", "FittedGrasps", "fit_top_down", "place_top_down", "check_gripper"]
 
 _STEP_PX = 0.5
 """heightmap samples along and across the jaws, pixels"""
@@ -261,6 +261,76 @@ def _fit(height, p, u0, v0, theta, g: GripperConfig, c: FitConfig) -> dict[str, 
         "finger_clearance": clearance[rows, level] * nan,
         "contacts_uv": np.stack(contacts, axis=1) * nan[:, None, None],
     }
+
+
+def place_top_down(
+    heightmap_m: np.ndarray,
+    spec: HeightmapSpec,
+    u: np.ndarray,
+    v: np.ndarray,
+    theta: np.ndarray,
+    z_m: np.ndarray,
+    width_m: np.ndarray,
+    gripper: GripperConfig,
+    config: FitConfig | None = None,
+) -> FittedGrasps:
+    """Vertical grasps at given locations, angles, pad heights and widths, kept where a NeRF's heightmap allows.
+
+    A NeRF's heightmap of glass is right about its tops (rims, the table) and wrong about what lies under them (an
+    upright glass reads filled to its rim): `fit_top_down` would refuse a rim pinch whose inner finger goes into
+    that fill. Here the height and width come from elsewhere (Rad-Net's geometry head, `RadNet.grasp_geometry`),
+    and only what the tops decide is checked: the finger tips clear the table, the width fits the stroke, and the
+    palm, a finger length above the tips, clears everything under it. The hand stays on the given location.
+
+    Args:
+        heightmap_m: (H, W) height above the table, metres, NaN = nothing seen; the grid of `spec`.
+        spec: pixel ↔ world conversion.
+        u, v: (N,) grasp centres, continuous pixel coordinates.
+        theta: (N,) closing-axis angles about world +z, radians.
+        z_m: (N,) pad-centre heights above the table, metres.
+        width_m: (N,) widths between the pads, metres.
+        gripper: the hand.
+        config: clearances.
+
+    Returns:
+        the grasps, same order; `finger_clearance` is NaN (the heightmap under the fingers is not read).
+    """
+    config = config or FitConfig()
+    check_gripper(gripper)
+    g, p = gripper, spec.metres_per_px
+    height = np.clip(np.nan_to_num(spec.check(heightmap_m), nan=0.0), 0.0, config.max_height_m).astype(np.float64)
+    u, v, theta, z, width = np.broadcast_arrays(
+        *(np.asarray(a, dtype=np.float64).ravel() for a in (u, v, theta, z_m, width_m))
+    )
+    cos, sin = np.cos(theta), np.sin(theta)
+    width = np.clip(width, g.min_width_m, None)
+    tips = z - g.pad_length_m / 2
+    valid = np.isfinite(z) & np.isfinite(width) & (tips >= config.table_clearance_m - _EPS_M)
+    valid &= width <= g.max_width_m - 2 * config.clearance_m + _EPS_M
+    palm_bottom = tips + g.finger_length_m
+    valid &= palm_bottom - _palm_max(height, p, u, v, cos, sin, g) >= config.clearance_m - _EPS_M
+    axis = np.stack([cos, -sin], axis=1)  # world (cos, sin) in pixel axes
+    half = width / 2 / p
+    contacts = np.stack(
+        [
+            np.stack([u - half * axis[:, 0], v - half * axis[:, 1]], 1),
+            np.stack([u + half * axis[:, 0], v + half * axis[:, 1]], 1),
+        ],
+        axis=1,
+    )
+    nan = np.where(valid, 1.0, np.nan)
+    return FittedGrasps(
+        valid=valid,
+        u=u * nan,
+        v=v * nan,
+        theta=theta % math.pi,
+        z=z * nan,
+        width=width * nan,
+        opening=np.minimum(width + 2 * g.open_margin_m, g.max_width_m) * nan,
+        finger_clearance=np.full(len(u), np.nan),
+        contacts_uv=contacts * nan[:, None, None],
+        spec=spec,
+    )
 
 
 def _palm_max(height, p, cu, cv, cos, sin, g: GripperConfig) -> np.ndarray:

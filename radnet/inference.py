@@ -26,7 +26,7 @@ from scipy import ndimage
 from configs import InputError
 from radnet import groups
 from radnet.config import PredictConfig
-from radnet.hand import FitConfig, GripperConfig, fit_top_down
+from radnet.hand import FitConfig, GripperConfig, fit_top_down, place_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
 from radnet.model import RadNet
 
@@ -153,7 +153,9 @@ def predict(
 ) -> list[TopDownGrasp]:
     """The `k` best top-down grasps of a heightmap, best first (fewer if fewer object pixels give one).
 
-    Rad-Net says where and at which angle; `radnet.hand.fit_top_down` says how the hand takes it (height,
+    Rad-Net says where and at which angle. How the hand takes it: with a geometry head (`RadNet.has_geometry`) and
+    `config.grasp_height` net, at the pad height and width the net predicts for that bin, kept where
+    `radnet.hand.place_top_down`'s checks pass; else as `radnet.hand.fit_top_down` fits it to the heightmap (height,
     opening, the run's middle), the rule the labels were made with. Locations the hand cannot take are skipped.
 
     Args:
@@ -195,14 +197,20 @@ def predict(
         net.train(was_training)
         return []
     centres = torch.tensor([(0, v, u) for v, u in peaks], dtype=torch.int64, device=x.device)
-    angle_logits = net.rotation(extract_patches(x, centres, net.config.patch_px))
+    angle_logits, geometry = net.rotation_heads(extract_patches(x, centres, net.config.patch_px))
     net.train(was_training)
     score, best_bin = rank_candidates(logits[0, 0, centres[:, 1], centres[:, 2]], angle_logits)
     order = torch.argsort(score.cpu(), descending=True, stable=True).numpy()
     peaks = [peaks[i] for i in order]
     vs, us = np.array(peaks, dtype=np.float64).T
-    theta = groups.bin_angles(net.bins)[best_bin.cpu().numpy()[order]] % math.pi
-    fitted = fit_top_down(h, spec, us, vs, theta, gripper or GripperConfig(), fit)
+    bins = best_bin.cpu().numpy()[order]
+    theta = groups.bin_angles(net.bins)[bins] % math.pi
+    gripper = gripper or GripperConfig()
+    if geometry is not None and config.grasp_height == "net":
+        z_m, width_m = geometry.cpu().numpy()[order, :, bins].T
+        fitted = place_top_down(h, spec, us, vs, theta, z_m, width_m, gripper, fit)
+    else:
+        fitted = fit_top_down(h, spec, us, vs, theta, gripper, fit)
     grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]
 

@@ -90,8 +90,26 @@ class RadNet(nn.Module):
         Returns:
             (B, bins) float32 logits.
         """
+        return self.rotation_heads(patches)[0]
+
+    @property
+    def has_geometry(self) -> bool:
+        """Whether the rotation net also predicts each bin's pad height and width (`RadNetConfig.grasp_geometry`)."""
+        return self.config.grasp_geometry
+
+    def rotation_heads(self, patches: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The rotation net's logits and, with `grasp_geometry`, each bin's grasp geometry, in one pass.
+
+        Args:
+            patches: (B, 1, P, P) float32 heights in metres, NaN filled (`radnet.extract_patches`).
+
+        Returns:
+            (B, bins) float32 logits; (B, 2, bins) float32 pad height above the table and width between the pads,
+            metres, the grasp at that bin's angle would take (None without `grasp_geometry`).
+        """
         _check_images(patches, "patches", 1)
-        return self.rotation_net(patches / self.config.height_scale_m)
+        logits, geometry = self.rotation_net(patches / self.config.height_scale_m)
+        return logits, None if geometry is None else geometry * self.config.height_scale_m
 
     def export(self) -> "RadNet":
         """A copy built of plain torch layers (Conv2d, BatchNorm2d, ...), in eval mode, for fast inference.
@@ -174,8 +192,9 @@ def load(checkpoint: str | Path | dict | None = None, map_location: str | torch.
     if not isinstance(meta, dict) or meta.get("version") != CHECKPOINT_VERSION:
         version = meta.get("version") if isinstance(meta, dict) else None
         raise InputError(f"{name} has Rad-Net checkpoint version {version!r}; this code reads {CHECKPOINT_VERSION}")
+    stored = {"grasp_geometry": False, **(meta.get("config") or {})}  # checkpoints older than the head have none
     try:
-        config = configs.from_dict(RadNetConfig, meta.get("config") or {})
+        config = configs.from_dict(RadNetConfig, stored)
     except configs.ConfigError as error:
         raise InputError(f"{name}: its architecture config is not usable ({error})") from None
     state = checkpoint["state_dict"]

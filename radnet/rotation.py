@@ -53,13 +53,25 @@ class RotationNet(nn.Module):
         self.body = nn.Sequential(enn.SequentialModule(*stem), *blocks)
         self.pool = DiscPool()
         self.fc = conv(types[-1], groups.quotient_type(order, config.rotation_quotient_order), 1, bias=True)
+        # two more quotient fields, a bin's pad height and width: they turn with the patch as its logit does
+        self.geometry_fc = (
+            conv(types[-1], groups.quotient_type(order, config.rotation_quotient_order, 2), 1, bias=True)
+            if config.grasp_geometry
+            else None
+        )
         self.equivariant = True
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 1, P, P) scaled heights → (B, bins) logits (P a multiple of 2**rotation_halvings)."""
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(B, 1, P, P) scaled heights → (B, bins) logits and (B, 2, bins) scaled pad heights and widths (None
+        without `grasp_geometry`); P a multiple of 2**rotation_halvings."""
         x = x * disc_weights(x.shape[-1], x.device).to(x.dtype)
         if self.equivariant:
             x = enn.GeometricTensor(x, self.in_type)
-        x = self.fc(self.pool(self.body(x)))
-        x = x.tensor if self.equivariant else x
-        return x.flatten(1)
+        features = self.pool(self.body(x))
+        logits = self.fc(features)
+        logits = (logits.tensor if self.equivariant else logits).flatten(1)
+        if self.geometry_fc is None:
+            return logits, None
+        geometry = self.geometry_fc(features)
+        geometry = geometry.tensor if self.equivariant else geometry
+        return logits, geometry.reshape(len(geometry), 2, self.bins)

@@ -48,11 +48,15 @@ class TrainConfig:
     """chance that an artifact-augmented heightmap loses its thin glass rims — our choice"""
     rotation_loss_weight: float = 1.0
     """weight of the rotation loss against the location loss — our choice"""
+    geometry_loss_weight: float = 1.0
+    """weight of the geometry head's L1 loss (pad height and width in units of `radnet.height_scale_m`) — our
+    choice"""
     init_checkpoint: str = ""
     """Rad-Net checkpoint whose weights a new run starts from, to fine-tune it (e.g. the shipped net on NeRF
     heightmaps); its architecture must be `radnet`'s; empty: random weights. A resumed run ignores it"""
     heightmap_key: str = "heightmap_nerf"
-    """scene array the nets read: heightmap_nerf (what the robot sees) or heightmap_gt — DESIGN.md dataset format"""
+    """scene array the nets read: heightmap_nerf (what the robot sees), heightmap_gt, or stages_heightmap_nerf (each
+    NeRF state of a staged fit a sample, with the labels of the table it shows) — DESIGN.md dataset format"""
     train_split: str = "train"
     """index.jsonl split used for training"""
     val_split: str = "test"

@@ -3,7 +3,8 @@
 Augmentation: NeRF-like artifacts on a share of the heightmaps (`augment.nerf_artifacts`), then the C.3 warp.
 A sample is a dict: `heightmap` (1, H, W) float32 metres (NaN filled by `radnet.fill_heightmap`), `mask`
 (H, W) bool object pixels, `loc_target` (H, W), `rot_pixels` (M, 2) and `rot_targets` (M, bins) (see
-`train.targets`), and for validation `match` (H, W, bins). Augmentation draws from a generator seeded by
+`train.targets`), `rot_geometry` (M, 2, bins) the labels' pad heights and widths (NaN = none that holds), and for
+validation `match` (H, W, bins). Augmentation draws from a generator seeded by
 (seed, epoch, scene index), so it is the same for any number of workers.
 """
 
@@ -23,7 +24,7 @@ from train import augment, targets
 from train.config import TrainConfig
 from train.dataset import SceneEntry, load_scene, read_index
 
-__all__ = ["SceneSamples", "collate", "RadNetDataModule"]
+__all__ = ["SceneSamples", "collate", "sample_entries", "RadNetDataModule"]
 
 
 class SceneSamples(Dataset):
@@ -99,6 +100,7 @@ class SceneSamples(Dataset):
             grasps, inside = augment.warp_grasps(grasps, M, t, shape)
             grasps, quality = grasps[inside], quality[inside]
         rot_pixels, rot_targets = targets.rotation_targets(grasps, quality, shape, self.bins)
+        geometry = targets.geometry_targets(grasps, quality, shape, self.bins, c.success_quality)
         sample = {
             "index": index,
             "heightmap": torch.from_numpy(np.ascontiguousarray(heightmap, dtype=np.float32))[None],
@@ -106,6 +108,7 @@ class SceneSamples(Dataset):
             "loc_target": torch.from_numpy(targets.location_target(grasps, quality, shape)),
             "rot_pixels": torch.from_numpy(rot_pixels),
             "rot_targets": torch.from_numpy(rot_targets),
+            "rot_geometry": torch.from_numpy(geometry),
         }
         if not self.augment:
             table = targets.match_map(grasps, quality, shape, self.bins, self.config.match_radius_px)
@@ -121,9 +124,19 @@ def collate(samples: list[dict]) -> dict:
         [torch.cat([torch.full((len(s["rot_pixels"]), 1), b), s["rot_pixels"]], 1) for b, s in enumerate(samples)]
     )
     batch["rot_targets"] = torch.cat([s["rot_targets"] for s in samples])
+    batch["rot_geometry"] = torch.cat([s["rot_geometry"] for s in samples])
     if "match" in samples[0]:
         batch["match"] = torch.stack([s["match"] for s in samples])
     return batch
+
+
+def sample_entries(root: Path, split: str, heightmap_key: str) -> list[SceneEntry]:
+    """The samples of a split: a scene each, or each of its NeRF states when the key names a stack of them."""
+    return read_index(root, split, stages=heightmap_key.startswith(STAGES_PREFIX))
+
+
+STAGES_PREFIX = "stages_"
+"""scene arrays named so hold one heightmap per NeRF state of a staged fit (DESIGN.md's format)"""
 
 
 class RadNetDataModule(L.LightningDataModule):
@@ -136,13 +149,12 @@ class RadNetDataModule(L.LightningDataModule):
     def __init__(self, root: str | Path, config: TrainConfig, bins: int, multiple_px: int, seed: int):
         super().__init__()
         self.root, self.config, self.seed = Path(root), config, seed
-        self.train_set = SceneSamples(
-            self.root, read_index(self.root, config.train_split), config, bins, multiple_px, True, seed
-        )
+        train_entries = sample_entries(self.root, config.train_split, config.heightmap_key)
+        self.train_set = SceneSamples(self.root, train_entries, config, bins, multiple_px, True, seed)
         val_root = Path(config.val_data) if config.val_data else self.root
         self.val_set = SceneSamples(
             val_root,
-            read_index(val_root, config.val_split),
+            sample_entries(val_root, config.val_split, config.val_heightmap_key or config.heightmap_key),
             config,
             bins,
             multiple_px,

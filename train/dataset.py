@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from dataclasses import dataclass, field
@@ -24,6 +25,9 @@ log = logging.getLogger(__name__)
 
 COMPLETE_STATUS = "ok"
 """`status` of an index line whose scene file is complete."""
+PASS_AFTER_REMOVAL = 1
+"""`stages_pass` of a NeRF state of the table after one object was taken away: its labels are the `*_after`
+arrays (DESIGN.md's format; `datasets.stages` writes it)"""
 
 
 @dataclass(frozen=True)
@@ -36,6 +40,10 @@ class SceneEntry:
     status: str
     n_objects: int = 0
     kinds: tuple[str, ...] = ()
+    stages: int = 0
+    """NeRF states the scene file holds (`stages_*` arrays of a staged fit, `datasets.stages`); 0: none"""
+    stage: int | None = None
+    """the one of them this entry stands for (`read_index(..., stages=True)`); None: the scene's own heightmap"""
 
 
 @dataclass
@@ -51,8 +59,11 @@ class SceneData:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-def read_index(root: str | Path, split: str | None = None) -> list[SceneEntry]:
+def read_index(root: str | Path, split: str | None = None, stages: bool = False) -> list[SceneEntry]:
     """The complete scenes of a dataset, optionally of one split, in index order.
+
+    With `stages`, a scene of a staged fit gives one entry per NeRF state it holds (`SceneEntry.stage`), so each
+    is a sample of its own; a scene without stages gives one entry.
 
     Raises:
         InputError: no `dataset.yaml` / `index.jsonl`, a malformed line, or no complete scene (in `split`).
@@ -95,11 +106,15 @@ def read_index(root: str | Path, split: str | None = None) -> list[SceneEntry]:
                 status=str(row["status"]),
                 n_objects=int(row.get("n_objects", 0)),
                 kinds=tuple(row.get("kinds", ())),
+                stages=int(row.get("stages", 0)),
             )
         except (KeyError, TypeError, ValueError) as error:
             raise InputError(f"{root / 'index.jsonl'} line {number} lacks a scene field ({error})") from None
         if split is None or entry.split == split:
-            entries.append(entry)
+            if stages and entry.stages:
+                entries += [dataclasses.replace(entry, stage=i) for i in range(entry.stages)]
+            else:
+                entries.append(entry)
     if skipped:
         log.info("%s: %d index lines are not complete scenes (status != %r) and are not used", root, skipped, "ok")
     if not entries:
@@ -135,10 +150,22 @@ def load_scene(root: str | Path, entry: SceneEntry, heightmap_key: str = "height
                 hint = f" (it has {', '.join(others)}: choose one with --train.heightmap-key)" if others else ""
             raise InputError(f"scene file {path} has no array '{key}'{hint}")
     heightmap = arrays[heightmap_key].astype(np.float32)
-    grasps = arrays["grasps"].astype(np.float32)
+    labels = ""  # the labels of the table the heightmap shows: as composed, or after the staged fit's removal
+    if entry.stage is not None:
+        if heightmap.ndim != 3 or not 0 <= entry.stage < len(heightmap) or "stages_pass" not in arrays:
+            raise InputError(f"scene file {path}: {heightmap_key} holds no stage {entry.stage} (a staged fit's arrays)")
+        if int(arrays["stages_pass"][entry.stage]) == PASS_AFTER_REMOVAL:
+            labels = "_after"
+        heightmap = heightmap[entry.stage]
+    elif heightmap.ndim == 3:
+        raise InputError(f"scene file {path}: {heightmap_key} is a stack of stages: read_index(stages=True) reads it")
+    for key in ("grasps", "quality"):
+        if key + labels not in arrays:
+            raise InputError(f"scene file {path} has no array '{key + labels}'")
+    grasps = arrays["grasps" + labels].astype(np.float32)
     if grasps.size == 0:
         grasps = grasps.reshape(0, 5)
-    quality = arrays["quality"].astype(np.float32)
+    quality = arrays["quality" + labels].astype(np.float32)
     if heightmap.ndim != 2:
         raise InputError(f"scene file {path}: {heightmap_key} has shape {heightmap.shape}, expected (H, W)")
     if grasps.ndim != 2 or grasps.shape[1] != 5:

@@ -10,6 +10,7 @@ calibration, throughput, wall time) and `val_<scene>.png` pictures.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -36,8 +37,7 @@ from train.calibration import (
     fit_platt,
     threshold_curve,
 )
-from train.data import RadNetDataModule, SceneSamples, collate
-from train.dataset import read_index
+from train.data import RadNetDataModule, SceneSamples, collate, sample_entries
 from train.module import RadNetModule
 from train.pictures import draw_grasps
 
@@ -174,11 +174,18 @@ def _resumable(last: Path, net_config) -> str | None:
 def _initialise(module: RadNetModule, checkpoint: str, net_config) -> None:
     """Start `module`'s net from a checkpoint's weights (`train.init_checkpoint`)."""
     start = radnet.load(checkpoint)
-    if start.config != net_config:
+    gains_geometry = net_config.grasp_geometry and not start.config.grasp_geometry
+    if dataclasses.replace(start.config, grasp_geometry=net_config.grasp_geometry) != net_config:
         raise InputError(f"train.init_checkpoint {checkpoint} is a Rad-Net of another architecture than radnet's")
     module.net.train()  # the keys of the stored weights: no cached filters
-    module.net.load_state_dict(weights_state(start.train()))
-    log.info("starting from the weights of %s", checkpoint)
+    missing, unexpected = module.net.load_state_dict(weights_state(start.train()), strict=False)
+    # a net without the geometry head starts everything but it; one with it gives up nothing else
+    if unexpected or any(not k.startswith("rotation_net.geometry_fc.") for k in missing):
+        raise InputError(f"train.init_checkpoint {checkpoint}: its weights do not fit radnet's architecture")
+    if gains_geometry:
+        log.info("starting from the weights of %s; its geometry head starts afresh", checkpoint)
+    else:
+        log.info("starting from the weights of %s", checkpoint)
 
 
 def accelerator(config) -> str:
@@ -248,7 +255,7 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
     module.net = net
     val_set = SceneSamples(
         Path(data),
-        read_index(data, tc.val_split),
+        sample_entries(Path(data), tc.val_split, tc.val_heightmap_key or tc.heightmap_key),
         tc,
         net.bins,
         net.multiple_px,

@@ -1,16 +1,16 @@
 """The LightningModule of Rad-Net: losses, optimiser and validation metrics.
 
-Loss = location BCE + `rotation_loss_weight` × rotation BCE, both with the ground-truth quality in [0, 1]
-as a soft target. Location BCE: over labelled pixels only (`train.targets.location_target` ≥ 0), the
-per-pixel target being the best quality among labels there; pixels with no label carry no loss (pixels
-with no object are masked at inference). Rotation BCE: `rotation_batch_size` labelled pixels drawn from
-the step's heightmaps, their patch centres shifted by up to `rotation_shift_px` (Evo-NeRF C.3), over the
-bins that have a label. Optimiser: Adam with weight decay, learning rate × `lr_decay` after every epoch
-(Evo-NeRF C.3). Validation: `val/loss`, the metrics of `train.metrics`, the expected calibration error of
-the (calibrated) confidence and how many rotation bins the top-1 grasps use, under `val/`; checkpoints are
-chosen by `val/top1_quality`. A scene's top-1 grasp is the one inference would return first: of the
-location net's `predict.peaks_per_grasp` NMS peaks, the best by `radnet.inference.rank_candidates`.
-"""
+Loss = location BCE + `rotation_loss_weight` × rotation BCE (+ `geometry_loss_weight` × the geometry head's L1 on
+the pad heights and widths of labels that hold, for a net with `radnet.grasp_geometry`), the BCEs with the ground-
+truth quality in [0, 1] as a soft target. Location BCE: over labelled pixels only (`train.targets.location_target` ≥
+0), the per-pixel target being the best quality among labels there; pixels with no label carry no loss (pixels with
+no object are masked at inference). Rotation BCE: `rotation_batch_size` labelled pixels drawn from the step's
+heightmaps, their patch centres shifted by up to `rotation_shift_px` (Evo-NeRF C.3), over the bins that have a
+label. Optimiser: Adam with weight decay, learning rate × `lr_decay` after every epoch (Evo-NeRF C.3). Validation:
+`val/loss`, the metrics of `train.metrics`, the expected calibration error of the (calibrated) confidence and how
+many rotation bins the top-1 grasps use, under `val/`; checkpoints are chosen by `val/top1_quality`. A scene's top-1
+grasp is the one inference would return first: of the location net's `predict.peaks_per_grasp` NMS peaks, the best
+by `radnet.inference.rank_candidates`."""
 
 from __future__ import annotations
 
@@ -70,32 +70,47 @@ class RadNetModule(L.LightningModule):
             return logits.sum() * 0.0, logits
         return F.binary_cross_entropy_with_logits(logits[labelled], target[labelled]), logits
 
-    def _rotation_loss(self, batch: dict, n: int, shift_px: int) -> torch.Tensor:
-        pixels, target = batch["rot_pixels"], batch["rot_targets"]
+    def _rotation_loss(self, batch: dict, n: int, shift_px: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The rotation BCE and, for a net with the geometry head, the mean absolute error of its pad heights and
+        widths where a label that holds gives them, in units of `height_scale_m` (None without the head)."""
+        pixels, target, geometry = batch["rot_pixels"], batch["rot_targets"], batch["rot_geometry"]
+        zero = batch["heightmap"].sum() * 0.0
         if len(pixels) == 0:
-            return batch["heightmap"].sum() * 0.0
+            return zero, zero if self.net.has_geometry else None
         if n > 0:
             pick = torch.randint(len(pixels), (n,), generator=self.patch_generator).to(pixels.device)
-            pixels, target = pixels[pick], target[pick]
+            pixels, target, geometry = pixels[pick], target[pick], geometry[pick]
         elif len(pixels) > _VAL_PATCHES:  # validation: an even, fixed subset (all ~10^4 would cost minutes a batch)
             pick = torch.linspace(0, len(pixels) - 1, _VAL_PATCHES, device=pixels.device).long()
-            pixels, target = pixels[pick], target[pick]
+            pixels, target, geometry = pixels[pick], target[pick], geometry[pick]
         centres = pixels.clone()
         if shift_px > 0:
             shift = torch.randint(-shift_px, shift_px + 1, (len(pixels), 2), generator=self.patch_generator)
             H, W = batch["heightmap"].shape[-2:]
             centres[:, 1] = (centres[:, 1] + shift[:, 0].to(pixels.device)).clamp(0, H - 1)
             centres[:, 2] = (centres[:, 2] + shift[:, 1].to(pixels.device)).clamp(0, W - 1)
-        logits = self.net.rotation(extract_patches(batch["heightmap"], centres, self.net.config.patch_px))
+        logits, predicted = self.net.rotation_heads(
+            extract_patches(batch["heightmap"], centres, self.net.config.patch_px)
+        )
         labelled = target >= 0
-        return F.binary_cross_entropy_with_logits(logits[labelled], target[labelled])
+        loss = F.binary_cross_entropy_with_logits(logits[labelled], target[labelled])
+        if predicted is None:
+            return loss, None
+        known = torch.isfinite(geometry)
+        if not known.any():
+            return loss, zero
+        scale = self.net.config.height_scale_m
+        return loss, F.l1_loss(predicted.float()[known] / scale, geometry[known] / scale)
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         c = self.train_config
         loss_loc, _ = self._location_loss(batch)
-        loss_rot = self._rotation_loss(batch, c.rotation_batch_size, c.rotation_shift_px)
+        loss_rot, loss_geometry = self._rotation_loss(batch, c.rotation_batch_size, c.rotation_shift_px)
         loss = loss_loc + c.rotation_loss_weight * loss_rot
         B = len(batch["heightmap"])
+        if loss_geometry is not None:
+            loss = loss + c.geometry_loss_weight * loss_geometry
+            self.log("train/loss_geometry", loss_geometry, batch_size=B)
         self.log("train/loss", loss, prog_bar=True, batch_size=B)
         self.log("train/loss_location", loss_loc, batch_size=B)
         self.log("train/loss_rotation", loss_rot, batch_size=B)
@@ -108,9 +123,11 @@ class RadNetModule(L.LightningModule):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         loss_loc, logits = self._location_loss(batch)
-        loss_rot = self._rotation_loss(batch, 0, 0)
+        loss_rot, loss_geometry = self._rotation_loss(batch, 0, 0)
         B = len(batch["heightmap"])
         self.log("val/loss", loss_loc + self.train_config.rotation_loss_weight * loss_rot, batch_size=B)
+        if loss_geometry is not None:  # the geometry's mean absolute error, metres
+            self.log("val/geometry_error_m", loss_geometry * self.net.config.height_scale_m, batch_size=B)
         centres, best_bin, has_object = self._top1(batch["heightmap"], logits, batch["mask"])
         b, v, u = centres.unbind(1)
         match = batch["match"]

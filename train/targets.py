@@ -2,6 +2,7 @@
 
 Location target: per pixel, the best quality among labels whose centre rounds to it; −1 = unlabelled.
 Rotation target: per labelled pixel, the best quality among its labels in each angle bin; −1 = unlabelled.
+Geometry target: per labelled pixel and bin, the pad height and width of its best label there, if that holds.
 Match map: per pixel and bin, the best quality among labels within `radius_px` in that bin, 0 if none —
 the ground-truth quality given to a predicted grasp (unlabelled grasps count as failures).
 """
@@ -12,7 +13,7 @@ import numpy as np
 
 from radnet.groups import angle_to_bin
 
-__all__ = ["location_target", "rotation_targets", "match_map"]
+__all__ = ["location_target", "rotation_targets", "geometry_targets", "match_map"]
 
 
 def _pixels(grasps: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -41,6 +42,25 @@ def rotation_targets(
     targets = np.full((len(pixels), bins), -1.0, dtype=np.float32)
     np.maximum.at(targets, (inverse, k), q)
     return np.stack([pixels // shape[1], pixels % shape[1]], axis=1).astype(np.int64), targets
+
+
+def geometry_targets(
+    grasps: np.ndarray, quality: np.ndarray, shape: tuple[int, int], bins: int, min_quality: float
+) -> np.ndarray:
+    """(M, 2, bins) float32 pad height and width (metres) of the best label in each bin of each labelled pixel, in
+    the order of `rotation_targets`' pixels; NaN where no label there reaches `min_quality` (a grasp that does not
+    hold teaches no height)."""
+    u, v, ok = _pixels(grasps, shape)
+    u, v, k, q = u[ok], v[ok], angle_to_bin(grasps[ok, 2], bins), quality[ok].astype(np.float32)
+    _, inverse = np.unique(v * shape[1] + u, return_inverse=True)
+    targets = np.full((int(inverse.max(initial=-1)) + 1, 2, bins), np.nan, dtype=np.float32)
+    cell = inverse * bins + k
+    order = np.lexsort((q, cell))  # by cell, then quality: each cell's best label comes last
+    best = order[np.r_[cell[order][1:] != cell[order][:-1], True]] if len(order) else order
+    best = best[q[best] >= min_quality]
+    targets[inverse[best], 0, k[best]] = grasps[ok][best, 3]
+    targets[inverse[best], 1, k[best]] = grasps[ok][best, 4]
+    return targets
 
 
 def match_map(grasps: np.ndarray, quality: np.ndarray, shape: tuple[int, int], bins: int, radius_px: int) -> np.ndarray:

@@ -12,7 +12,7 @@ from evonerf.config import Config
 TINY = {
     "seed": 3,
     "scene": {"n_objects_min": 1, "n_objects_max": 2},
-    "dataset": {"n_views": 4, "nerf_steps": 8},
+    "dataset": {"n_views": 4, "nerf_steps": 8, "steps_per_frame": 2, "reset_frames": 2},
     "trajectory": {"width_px": 32, "height_px": 18},
     "render": {"spp": 1, "texture_px": 32},
     "grasps": {"n_grasps_per_pose": 40, "n_robust_samples": 2},

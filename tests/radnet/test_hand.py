@@ -1,4 +1,4 @@
-"""radnet.hand.fit_top_down: known fits on synthetic heightmaps (blocks, walls, rims)."""
+"""radnet.hand: known fits on synthetic heightmaps (blocks, walls, rims), and grasps placed at a given height."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from configs import InputError
-from radnet.hand import FitConfig, GripperConfig, fit_top_down
+from radnet.hand import FitConfig, GripperConfig, fit_top_down, place_top_down
 from radnet.heightmap import HeightmapSpec
 
 SPEC = HeightmapSpec(64, 0.0025)
@@ -83,3 +83,37 @@ def test_unseen_is_table_and_bad_shapes_are_errors():
         fit_top_down(np.zeros((10, 10)), SPEC, [0.0], [0.0], [0.0], GRIPPER)
     with pytest.raises(InputError, match="finger_length_m"):
         fit_top_down(h, SPEC, [0.0], [0.0], [0.0], GripperConfig(finger_length_m=0.0))
+
+
+def _place(heightmap, x, y, theta, z, width):
+    u, v = SPEC.world_to_pixel(np.array([x]), np.array([y]))
+    return place_top_down(heightmap, SPEC, u, v, [theta], [z], [width], GRIPPER, FIT)
+
+
+def test_a_rim_pinch_into_a_glass_the_nerf_filled_is_placed_where_the_fit_refuses_it():
+    x, y = SPEC.pixel_centres_world()
+    filled = np.where(np.hypot(x, y) < 0.034, 0.08, 0.0).astype(np.float32)  # a 7 cm glass read solid to its rim
+    assert not _fit(filled, 0.032, 0.0, 0.0).valid[0]  # solid, it is wider than the stroke
+    placed = _place(filled, 0.032, 0.0, 0.0, 0.07, 0.004)  # pads 1 cm under the rim, on the 4 mm wall
+    assert placed.valid[0]
+    px, py = SPEC.pixel_to_world(placed.u, placed.v)
+    assert (px[0], py[0]) == pytest.approx((0.032, 0.0))  # where it was asked, not re-centred on the fill
+    assert placed.z[0] == 0.07 and placed.width[0] == pytest.approx(0.004)
+    assert placed.opening[0] == pytest.approx(0.004 + 2 * GRIPPER.open_margin_m)
+    np.testing.assert_allclose(SPEC.pixel_to_world(*placed.contacts_uv[0].T)[0], [0.030, 0.034], atol=1e-9)
+
+
+def test_a_placed_grasp_keeps_the_checks_the_tops_decide():
+    x, y = SPEC.pixel_centres_world()
+    glass = np.where(np.hypot(x, y) < 0.034, 0.08, 0.0).astype(np.float32)
+    palm_low = 0.08 - GRIPPER.finger_length_m + FIT.clearance_m  # the lowest tips the palm allows over the rim
+    pad = GRIPPER.pad_length_m / 2
+    assert _place(glass, 0.032, 0.0, 0.0, palm_low + pad, 0.004).valid[0]
+    assert not _place(glass, 0.032, 0.0, 0.0, palm_low + pad - 0.001, 0.004).valid[0]  # the palm hits the rim
+    table = np.zeros(SPEC.shape, np.float32)
+    assert _place(table, 0.0, 0.0, 0.0, FIT.table_clearance_m + pad, 0.01).valid[0]
+    assert not _place(table, 0.0, 0.0, 0.0, FIT.table_clearance_m + pad - 0.001, 0.01).valid[0]  # into the table
+    stroke = GRIPPER.max_width_m - 2 * FIT.clearance_m
+    assert _place(table, 0.0, 0.0, 0.0, 0.03, stroke).valid[0]
+    assert not _place(table, 0.0, 0.0, 0.0, 0.03, stroke + 0.001).valid[0]  # wider than the jaws open
+    assert not _place(table, 0.0, 0.0, 0.0, np.nan, 0.01).valid[0]

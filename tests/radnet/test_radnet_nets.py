@@ -60,6 +60,17 @@ def test_rotation_bins_shift_by_four_for_90_degrees(net):
     assert r.std() > 1e-4
 
 
+def test_each_bins_grasp_geometry_turns_with_its_bin(net):
+    """A 90° turn of the patch moves bin k's pad height and width to bin k + 4, unchanged."""
+    x = _blobs(32, 5)
+    with torch.no_grad():
+        _, geometry = net.rotation_heads(x)
+        _, geometry90 = net.rotation_heads(torch.rot90(x, 1, (2, 3)))
+    assert geometry.shape == (1, 2, 8)
+    torch.testing.assert_close(geometry90, torch.roll(geometry, 4, dims=2), atol=1e-6, rtol=0)
+    assert geometry.std(dim=2).min() > 1e-5  # the bins differ, so the roll is seen
+
+
 def _smooth_disc(size: int, rng: np.random.Generator, sigma: float, radius: float) -> np.ndarray:
     """Gaussian-filtered noise, zero mean and unit std, faded to zero over 4 px outside `radius` (pixels)."""
     h = ndimage.gaussian_filter(rng.random((size, size)), sigma)
@@ -138,6 +149,7 @@ def test_export_matches_equivariant_module(net):
     with torch.no_grad():
         torch.testing.assert_close(exported.location(x), net.location(x), atol=1e-5, rtol=1e-5)
         torch.testing.assert_close(exported.rotation(p), net.rotation(p), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(exported.rotation_heads(p)[1], net.rotation_heads(p)[1], atol=1e-6, rtol=1e-5)
         # a patch of another size still gives 8 bins (spatial pooling before the 1×1 layer)
         assert exported.rotation(torch.rand(2, 1, 24, 24)).shape == (2, 8)
 
@@ -178,5 +190,13 @@ def test_checkpoint_round_trip_and_errors(net, tmp_path):
         radnet.load(state)
     with pytest.raises(InputError, match="not a Rad-Net checkpoint"):
         radnet.load({"state_dict": {}})
+    # a checkpoint from before the geometry head names no grasp_geometry: it has none
+    old = dataclasses.replace(net.config, grasp_geometry=False)
+    with torch.random.fork_rng():
+        plain = RadNet(old)
+    state = torch.load(radnet.save(plain, tmp_path / "plain.ckpt"), weights_only=True)
+    del state["radnet"]["config"]["grasp_geometry"]
+    loaded = radnet.load(state)
+    assert not loaded.has_geometry and loaded.rotation_heads(_blobs(32, 6))[1] is None
     with pytest.raises(InputError, match="version"):
         radnet.load({"radnet": {"version": 99, "config": {}}, "state_dict": {}})

@@ -18,7 +18,9 @@ from radnet.inference import drop_specks, extract_patches, fill_heightmap, nms_p
 def net() -> RadNet:
     with torch.random.fork_rng():
         torch.manual_seed(0)
-        return RadNet(RadNetConfig(location_widths=(2, 2), rotation_widths=(1, 1, 1, 1), patch_px=16)).eval()
+        # no geometry head: the hand fits every grasp to the heightmap (the head's own test patches it in)
+        config = RadNetConfig(location_widths=(2, 2), rotation_widths=(1, 1, 1, 1), patch_px=16, grasp_geometry=False)
+        return RadNet(config).eval()
 
 
 def test_fill_rule():
@@ -75,6 +77,27 @@ def test_predict_returns_world_grasps_on_objects_only(net):
         assert 0.015 <= g.width <= 0.03  # across the 2 cm block, a pixel either way
 
 
+def test_the_geometry_head_sets_each_grasps_height_and_width(net, monkeypatch):
+    """With grasp_height net, the grasp is taken at its bin's predicted pad height and width, not the fit's."""
+    h = np.zeros((32, 32), dtype=np.float32)
+    h[8:14, 14:20] = 0.08  # a 6 cm block: wider than the stroke, so the heightmap's fit refuses it at every angle
+    monkeypatch.setattr(net, "location", lambda x: torch.where(x > 0.07, 2.0, -5.0))
+
+    def rotation_heads(patches):
+        logits = torch.zeros(len(patches), net.bins)
+        logits[:, 2] = 3.0
+        geometry = torch.zeros(len(patches), 2, net.bins)
+        geometry[:, 0], geometry[:, 1] = 0.065, 0.004  # pad heights, widths: bin 2's are these
+        geometry[:, 0, 2], geometry[:, 1, 2] = 0.07, 0.006
+        return logits, geometry
+
+    monkeypatch.setattr(net, "rotation_heads", rotation_heads)
+    assert radnet.predict(net, h, 0.01, config=PredictConfig(grasp_height="fit")) == []
+    (grasp,) = radnet.predict(net, h, 0.01, config=PredictConfig(grasp_height="net"))
+    assert grasp.theta == pytest.approx(2 * math.pi / net.bins)
+    assert grasp.z == pytest.approx(0.07) and grasp.width == pytest.approx(0.006)
+
+
 def test_a_clear_angle_outranks_a_slightly_likelier_location():
     location, rotation = torch.tensor([2.0, 1.5]), torch.zeros(2, 8)
     rotation[1, 3] = 4.0  # the second peak's angle is clear, the first's is a coin toss
@@ -90,12 +113,12 @@ def test_predict_returns_its_grasps_in_rank_order_with_the_location_confidence(n
     monkeypatch.setattr(net, "location", lambda x: torch.where(x > 0.07, 2.0, torch.where(x > 0.05, 1.5, -5.0)))
     centre = net.config.patch_px // 2
 
-    def rotation(patches):
+    def rotation_heads(patches):
         logits = torch.zeros(len(patches), net.bins)
         logits[:, 3] = torch.where((patches[:, 0, centre, centre] - 0.06).abs() < 1e-3, 4.0, 0.0)
-        return logits
+        return logits, None
 
-    monkeypatch.setattr(net, "rotation", rotation)
+    monkeypatch.setattr(net, "rotation_heads", rotation_heads)
     first, second = radnet.predict(net, h, 0.01, k=2)
     assert first.y < second.y  # B (rows 20-21 lie further towards -y) first
     assert first.theta == pytest.approx(3 * math.pi / net.bins)
