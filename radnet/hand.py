@@ -279,21 +279,23 @@ def place_top_down(
     A NeRF's heightmap of glass is right about its tops (rims, the table) and wrong about what lies under them (an
     upright glass reads filled to its rim): `fit_top_down` would refuse a rim pinch whose inner finger goes into
     that fill. Here the height and width come from elsewhere (Rad-Net's geometry head, `RadNet.grasp_geometry`),
-    and only what the tops decide is checked: the finger tips clear the table, the width fits the stroke, and the
-    palm, a finger length above the tips, clears everything under it. The hand stays on the given location.
+    and only what the tops decide is kept: the width must fit the stroke, and the hand is raised where the finger
+    tips would not clear the table or the palm, a finger length above them, would not clear everything under it.
+    The hand stays on the given location.
 
     Args:
         heightmap_m: (H, W) height above the table, metres, NaN = nothing seen; the grid of `spec`.
         spec: pixel ↔ world conversion.
         u, v: (N,) grasp centres, continuous pixel coordinates.
         theta: (N,) closing-axis angles about world +z, radians.
-        z_m: (N,) pad-centre heights above the table, metres.
+        z_m: (N,) pad-centre heights above the table asked for, metres.
         width_m: (N,) widths between the pads, metres.
         gripper: the hand.
         config: clearances.
 
     Returns:
-        the grasps, same order; `finger_clearance` is NaN (the heightmap under the fingers is not read).
+        the grasps, same order, at the heights asked for or raised; `finger_clearance` is NaN (the heightmap under
+        the fingers is not read).
     """
     config = config or FitConfig()
     check_gripper(gripper)
@@ -304,11 +306,11 @@ def place_top_down(
     )
     cos, sin = np.cos(theta), np.sin(theta)
     width = np.clip(width, g.min_width_m, None)
-    tips = z - g.pad_length_m / 2
-    valid = np.isfinite(z) & np.isfinite(width) & (tips >= config.table_clearance_m - _EPS_M)
-    valid &= width <= g.max_width_m - 2 * config.clearance_m + _EPS_M
-    palm_bottom = tips + g.finger_length_m
-    valid &= palm_bottom - _palm_max(height, p, u, v, cos, sin, g) >= config.clearance_m - _EPS_M
+    # as low as asked, but no lower than the table and the palm allow
+    palm_low = _palm_max(height, p, u, v, cos, sin, g) - g.finger_length_m + config.clearance_m
+    tips = np.maximum(z - g.pad_length_m / 2, np.maximum(config.table_clearance_m, palm_low))
+    z = tips + g.pad_length_m / 2
+    valid = np.isfinite(z) & np.isfinite(width) & (width <= g.max_width_m - 2 * config.clearance_m + _EPS_M)
     axis = np.stack([cos, -sin], axis=1)  # world (cos, sin) in pixel axes
     half = width / 2 / p
     contacts = np.stack(

@@ -105,11 +105,15 @@ class RadNet(nn.Module):
 
         Returns:
             (B, bins) float32 logits; (B, 2, bins) float32 pad height above the table and width between the pads,
-            metres, the grasp at that bin's angle would take (None without `grasp_geometry`).
+            metres, the grasp at that bin's angle would take (None without `grasp_geometry`). The net regresses the
+            height below the top at the patch's centre, where it starts: a rim pinch sits a little under the rim.
         """
         _check_images(patches, "patches", 1)
         logits, geometry = self.rotation_net(patches / self.config.height_scale_m)
-        return logits, None if geometry is None else geometry * self.config.height_scale_m
+        if geometry is None:
+            return logits, None
+        geometry = geometry * self.config.height_scale_m
+        return logits, torch.stack([geometry[:, 0] + _centre_height(patches)[:, None], geometry[:, 1]], dim=1)
 
     def export(self) -> "RadNet":
         """A copy built of plain torch layers (Conv2d, BatchNorm2d, ...), in eval mode, for fast inference.
@@ -126,6 +130,14 @@ class RadNet(nn.Module):
         out.rotation_net.equivariant = False
         out.exported = True
         return out.eval()
+
+
+def _centre_height(patches: torch.Tensor) -> torch.Tensor:
+    """(B,) the top at each patch's centre: the highest of its central 2×2 pixels (even sides; the grasp pixel is one)
+    or its central pixel, the same after any turn by 90°; a thin wall's top, not the floor beside it."""
+    P = patches.shape[-1]
+    lo, hi = (P // 2 - 1, P // 2 + 1) if P % 2 == 0 else (P // 2, P // 2 + 1)
+    return patches[:, 0, lo:hi, lo:hi].amax(dim=(1, 2))
 
 
 def _check_images(x: torch.Tensor, name: str, multiple: int) -> None:

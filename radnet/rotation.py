@@ -54,11 +54,13 @@ class RotationNet(nn.Module):
         self.pool = DiscPool()
         self.fc = conv(types[-1], groups.quotient_type(order, config.rotation_quotient_order), 1, bias=True)
         # two more quotient fields, a bin's pad height and width: they turn with the patch as its logit does
-        self.geometry_fc = (
-            conv(types[-1], groups.quotient_type(order, config.rotation_quotient_order, 2), 1, bias=True)
-            if config.grasp_geometry
-            else None
-        )
+        self.geometry_fc = None
+        if config.grasp_geometry:
+            self.geometry_fc = conv(types[-1], groups.quotient_type(order, config.rotation_quotient_order, 2), 1, True)
+            with torch.no_grad():  # start every bin at a pinch 1 cm under the top, 1 cm wide, not at random heights
+                self.geometry_fc.weights.mul_(0.01)
+                start = torch.tensor([-0.01, 0.01]) / config.height_scale_m
+                self.geometry_fc.bias.copy_(start / self.geometry_fc.bias_expansion.amax(dim=0))
         self.equivariant = True
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:

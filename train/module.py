@@ -89,16 +89,24 @@ class RadNetModule(L.LightningModule):
             H, W = batch["heightmap"].shape[-2:]
             centres[:, 1] = (centres[:, 1] + shift[:, 0].to(pixels.device)).clamp(0, H - 1)
             centres[:, 2] = (centres[:, 2] + shift[:, 1].to(pixels.device)).clamp(0, W - 1)
-        logits, predicted = self.net.rotation_heads(
-            extract_patches(batch["heightmap"], centres, self.net.config.patch_px)
-        )
+
+        def patches(at: torch.Tensor) -> torch.Tensor:
+            return extract_patches(batch["heightmap"], at, self.net.config.patch_px)
+
+        logits, predicted = self.net.rotation_heads(patches(centres))
         labelled = target >= 0
         loss = F.binary_cross_entropy_with_logits(logits[labelled], target[labelled])
         if predicted is None:
             return loss, None
-        known = torch.isfinite(geometry)
-        if not known.any():
+        rows = torch.isfinite(geometry).any(dim=2).any(dim=1)
+        if not rows.any():
             return loss, zero
+        if shift_px > 0:  # a label's height and width are its own pixel's: read them off patches centred there
+            _, predicted = self.net.rotation_heads(patches(pixels[rows]))
+        else:
+            predicted = predicted[rows]
+        geometry = geometry[rows]
+        known = torch.isfinite(geometry)
         scale = self.net.config.height_scale_m
         return loss, F.l1_loss(predicted.float()[known] / scale, geometry[known] / scale)
 

@@ -106,13 +106,12 @@ def test_a_rim_pinch_into_a_glass_the_nerf_filled_is_placed_where_the_fit_refuse
 def test_a_placed_grasp_keeps_the_checks_the_tops_decide():
     x, y = SPEC.pixel_centres_world()
     glass = np.where(np.hypot(x, y) < 0.034, 0.08, 0.0).astype(np.float32)
-    palm_low = 0.08 - GRIPPER.finger_length_m + FIT.clearance_m  # the lowest tips the palm allows over the rim
     pad = GRIPPER.pad_length_m / 2
-    assert _place(glass, 0.032, 0.0, 0.0, palm_low + pad, 0.004).valid[0]
-    assert not _place(glass, 0.032, 0.0, 0.0, palm_low + pad - 0.001, 0.004).valid[0]  # the palm hits the rim
+    palm_low = 0.08 - GRIPPER.finger_length_m + FIT.clearance_m + pad  # the lowest pads the palm allows over the rim
+    assert _place(glass, 0.032, 0.0, 0.0, palm_low + 0.001, 0.004).z[0] == pytest.approx(palm_low + 0.001)
+    assert _place(glass, 0.032, 0.0, 0.0, palm_low - 0.01, 0.004).z[0] == pytest.approx(palm_low)  # raised
     table = np.zeros(SPEC.shape, np.float32)
-    assert _place(table, 0.0, 0.0, 0.0, FIT.table_clearance_m + pad, 0.01).valid[0]
-    assert not _place(table, 0.0, 0.0, 0.0, FIT.table_clearance_m + pad - 0.001, 0.01).valid[0]  # into the table
+    assert _place(table, 0.0, 0.0, 0.0, 0.0, 0.01).z[0] == pytest.approx(FIT.table_clearance_m + pad)  # over it
     stroke = GRIPPER.max_width_m - 2 * FIT.clearance_m
     assert _place(table, 0.0, 0.0, 0.0, 0.03, stroke).valid[0]
     assert not _place(table, 0.0, 0.0, 0.0, 0.03, stroke + 0.001).valid[0]  # wider than the jaws open

@@ -60,15 +60,20 @@ def test_rotation_bins_shift_by_four_for_90_degrees(net):
     assert r.std() > 1e-4
 
 
-def test_each_bins_grasp_geometry_turns_with_its_bin(net):
+def test_each_bins_grasp_geometry_turns_with_its_bin():
     """A 90° turn of the patch moves bin k's pad height and width to bin k + 4, unchanged."""
     x = _blobs(32, 5)
+    with torch.random.fork_rng():
+        torch.manual_seed(1)
+        net = RadNet(SMALL)
     with torch.no_grad():
+        net.rotation_net.geometry_fc.weights.mul_(100)  # undo the small start, so the bins differ
+        net.eval()
         _, geometry = net.rotation_heads(x)
         _, geometry90 = net.rotation_heads(torch.rot90(x, 1, (2, 3)))
     assert geometry.shape == (1, 2, 8)
     torch.testing.assert_close(geometry90, torch.roll(geometry, 4, dims=2), atol=1e-6, rtol=0)
-    assert geometry.std(dim=2).min() > 1e-5  # the bins differ, so the roll is seen
+    assert geometry.std(dim=2).min() > 1e-3  # the bins differ, so the roll is seen
 
 
 def _smooth_disc(size: int, rng: np.random.Generator, sigma: float, radius: float) -> np.ndarray:

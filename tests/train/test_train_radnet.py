@@ -15,7 +15,7 @@ from configs import InputError
 from evonerf.cli import main
 from evonerf.config import Config
 from train import augment, targets
-from train.dataset import read_index
+from train.dataset import load_scene, read_index
 
 TINY = {
     "radnet": {"location_widths": [2, 4, 8], "rotation_widths": [1, 2, 2, 2], "patch_px": 16},
@@ -48,6 +48,11 @@ def test_training_beats_random_pixels(dataset, tmp_path):
     scale, bias = result["calibration"]["scale"], result["calibration"]["bias"]
     assert calibrated.calibration == (scale, bias) != (1.0, 0.0) and scale >= 0
     assert 0 < val["rotation_bins_chosen"] <= 8 and 0 <= val["ece"] <= 1
+    # the geometry head learns the labels' pad heights and widths: well under the best constant's error
+    scenes = [load_scene(dataset, e) for e in read_index(dataset, "test")]
+    good = np.concatenate([s.grasps[s.quality >= 0.5][:, 3:5] for s in scenes])
+    constant = np.abs(good - np.median(good, axis=0)).mean()
+    assert val["geometry_error_m"] < 0.5 * constant
     # rerun with more epochs: it goes on from last.ckpt instead of starting again
     longer = configs.from_dict(Config, configs.merge(TINY, {"train": {"epochs": TINY["train"]["epochs"] + 1}}))
     again = fit(longer, dataset, tmp_path, preset="test", progress=False)
