@@ -72,8 +72,8 @@ def test_each_bins_grasp_geometry_turns_with_its_bin():
         _, geometry = net.rotation_heads(x)
         _, geometry90 = net.rotation_heads(torch.rot90(x, 1, (2, 3)))
     assert geometry.shape == (1, 2, 8)
-    torch.testing.assert_close(geometry90, torch.roll(geometry, 4, dims=2), atol=1e-6, rtol=0)
-    assert geometry.std(dim=2).min() > 1e-3  # the bins differ, so the roll is seen
+    torch.testing.assert_close(geometry90, torch.roll(geometry, 4, dims=2), atol=1e-7, rtol=0)
+    assert (geometry - torch.roll(geometry, 4, dims=2)).abs().max() > 1e-5  # the roll moves something
 
 
 def _smooth_disc(size: int, rng: np.random.Generator, sigma: float, radius: float) -> np.ndarray:
