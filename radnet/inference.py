@@ -39,6 +39,7 @@ __all__ = [
     "rank_candidates",
     "predict",
     "predict_maps",
+    "predict_geometry",
 ]
 
 
@@ -213,6 +214,41 @@ def predict(
         fitted = fit_top_down(h, spec, us, vs, theta, gripper, fit)
     grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]
+
+
+@torch.no_grad()
+def predict_geometry(
+    net: RadNet,
+    heightmap_m: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    theta: np.ndarray,
+    config: PredictConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The geometry head's pad height and width, (N,) metres each, for grasps at given pixels and angles (the bin
+    nearest each angle), read off the heightmap as `predict` reads it.
+
+    Raises:
+        InputError: the net has no geometry head, or the heightmap is not one `predict` takes.
+    """
+    config = config or PredictConfig()
+    if not net.has_geometry:
+        raise InputError("this Rad-Net has no geometry head (radnet.grasp_geometry): it predicts no grasp height")
+    filled = fill_heightmap(_check(heightmap_m, net), config.max_height_m)
+    x = torch.from_numpy(filled)[None, None].to(_device(net))
+    H, W = filled.shape
+    vi = np.clip(np.rint(np.asarray(v)).astype(np.int64), 0, H - 1)
+    ui = np.clip(np.rint(np.asarray(u)).astype(np.int64), 0, W - 1)
+    if len(ui) == 0:
+        return np.zeros(0), np.zeros(0)
+    centres = torch.from_numpy(np.stack([np.zeros_like(ui), vi, ui], axis=1)).to(x.device)
+    was_training = net.training
+    net.eval()
+    _, geometry = net.rotation_heads(extract_patches(x, centres, net.config.patch_px))
+    net.train(was_training)
+    bins = groups.angle_to_bin(theta, net.bins)
+    z_m, width_m = geometry.cpu().numpy()[np.arange(len(ui)), :, bins].T
+    return z_m.astype(np.float64), width_m.astype(np.float64)
 
 
 def _device(net: torch.nn.Module) -> torch.device:

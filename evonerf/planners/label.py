@@ -16,8 +16,9 @@ import numpy as np
 
 from datasets.library import TopDownLabels
 from datasets.scene import Scene
-from radnet.hand import fit_top_down
+from radnet.hand import fit_top_down, place_top_down
 from radnet.heightmap import HeightmapSpec, TopDownGrasp
+from radnet.inference import predict_geometry
 
 __all__ = ["LabelPlanner", "coverage"]
 
@@ -36,6 +37,9 @@ class LabelPlanner:
         nms_radius_m: no two returned grasps have centres closer than this.
         fit_tolerance_m: a label is planned only if its fit puts the pads within this of its label; None: at
             whatever height the fit finds (a perfect location and angle net on that heightmap).
+        height_net: a Rad-Net with a geometry head: each label is placed at the pad height and width the net
+            predicts there (`radnet.hand.place_top_down`), not fitted — a perfect location and angle at the height
+            this system chooses; `fit_tolerance_m` is then not applied. None: fitted.
     """
 
     def __init__(
@@ -46,9 +50,11 @@ class LabelPlanner:
         min_quality: float = 0.5,
         nms_radius_m: float = 0.02,
         fit_tolerance_m: float | None = _FIT_TOLERANCE_M,
+        height_net=None,
     ):
         self.store, self.scene, self.k = labels, scene, k
         self.min_quality, self.nms_radius_m, self.fit_tolerance_m = min_quality, nms_radius_m, fit_tolerance_m
+        self.height_net = height_net
 
     def plan(self, heightmap_m: np.ndarray, spec: HeightmapSpec) -> tuple[list[TopDownGrasp], np.ndarray]:
         """The best labels of the objects now on the table, fitted to `heightmap_m` (see `Planner.plan`)."""
@@ -61,9 +67,14 @@ class LabelPlanner:
         labels = found.grasps[order]
         u, v = spec.world_to_pixel(labels.centers[:, 0], labels.centers[:, 1])
         theta = np.arctan2(labels.axes[:, 1], labels.axes[:, 0])
-        fitted = fit_top_down(spec.check(heightmap_m), spec, u, v, theta, config.gripper, config.fit)
+        heightmap_m = spec.check(heightmap_m)
+        if self.height_net is not None:
+            z_m, width_m = predict_geometry(self.height_net, heightmap_m, u, v, theta)
+            fitted = place_top_down(heightmap_m, spec, u, v, theta, z_m, width_m, config.gripper, config.fit)
+        else:
+            fitted = fit_top_down(heightmap_m, spec, u, v, theta, config.gripper, config.fit)
         keep = fitted.valid
-        if self.fit_tolerance_m is not None:
+        if self.fit_tolerance_m is not None and self.height_net is None:
             keep &= np.abs(fitted.z - labels.centers[:, 2]) <= self.fit_tolerance_m
         grasps: list[TopDownGrasp] = []
         for i in np.nonzero(keep)[0]:
