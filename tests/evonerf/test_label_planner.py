@@ -91,3 +91,22 @@ def test_labels_fitted_at_any_height_follow_a_heightmap_that_reads_low(tumbler_s
     anywhere = LabelPlanner(store, lambda: tumbler_scene, k=1, fit_tolerance_m=None).plan(low, SPEC)[0]
     assert as_labelled and anywhere
     assert anywhere[0].z == pytest.approx(as_labelled[0].z - 0.02, abs=0.0045)
+
+
+def test_a_label_placed_at_its_own_height_on_a_glass_read_filled_still_lifts_it(hand, tumbler_scene, best_grasp):
+    """What a NeRF makes of an upright glass — filled to its rim — does not stop a grasp placed at the label's
+    height and width (`place_top_down`, the geometry head's path), and the simulator lifts it."""
+    from radnet.hand import fit_top_down, place_top_down
+
+    truth = gt_heightmap(tumbler_scene, SPEC)
+    filled = np.where(truth > 0.005, truth.max(), truth).astype(np.float32)  # a solid cylinder up to the rim
+    assert (filled > truth + 0.02).sum() > 50  # the tumbler is open: the fill stands over its inside
+    u, v = SPEC.world_to_pixel(np.array([best_grasp.x]), np.array([best_grasp.y]))
+    g = best_grasp
+    placed = place_top_down(filled, SPEC, u, v, [g.theta], [g.z], [g.width], hand.grasps.gripper, hand.grasps.fit)
+    assert placed.valid[0] and placed.z[0] == pytest.approx(g.z)
+    refitted = fit_top_down(filled, SPEC, u, v, [g.theta], hand.grasps.gripper, hand.grasps.fit)
+    assert not refitted.valid[0] or abs(refitted.z[0] - g.z) > 0.004  # the heightmap's own fit loses the label
+    with World.from_scene(tumbler_scene, hand.sim, hand.grasps.gripper) as world:
+        outcome = world.execute_grasp(placed.grasp(0, 1.0))
+    assert outcome.success, outcome
