@@ -281,10 +281,39 @@ def evaluate(config, checkpoint: str | Path, data: str | Path, out: str | Path) 
     result["early_stop_curve"] = {k: [None if np.isnan(x) else round(float(x), 4) for x in v] for k, v in curve.items()}
     draw_reliability(out / "reliability.png", {"confidence": confidence}, success, title=str(data))
     draw_threshold_curve(out / "early_stop.png", confidence, success, config.declutter.early_stop_confidence)
+    if any(e.stage is not None for e in val_set.entries):
+        result["by_stage"] = _by_stage(val_set, arrays, tc.success_quality, config.declutter.early_stop_confidence)
     pictures = _pictures(Path(checkpoint), val_set, config, out)
     result["pictures"] = ["reliability.png", "early_stop.png", *pictures]
     configs.atomic_write(out / "metrics.json", json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _by_stage(val_set: SceneSamples, arrays: dict, success_quality: float, threshold: float) -> list[dict]:
+    """The top-1 grasp by capture stage of a staged fit (pass, frames of the pass): how often it holds, how sure the
+    net is, and what an early stop at `threshold` there would keep — the early-stop choice on NeRF depth."""
+    keys = []
+    for index, entry in enumerate(val_set.entries):
+        stage = val_set.scene(index).meta["stages"][entry.stage]
+        keys.append((stage["pass"], stage["frames"]))
+    keys = np.array(keys)
+    rows = []
+    for pass_index, frames in sorted(set(map(tuple, keys.tolist()))):
+        at = (keys[:, 0] == pass_index) & (keys[:, 1] == frames) & arrays["has_object"]
+        success = arrays["quality"][at] >= success_quality
+        confident = arrays["confidence"][at] >= threshold
+        rows.append(
+            {
+                "pass": int(pass_index),
+                "frames": int(frames),
+                "samples": int(at.sum()),
+                "top1_success": round(float(success.mean()), 4) if at.any() else None,
+                "mean_confidence": round(float(arrays["confidence"][at].mean()), 4) if at.any() else None,
+                "stop_share": round(float(confident.mean()), 4) if at.any() else None,
+                "stop_precision": round(float(success[confident].mean()), 4) if confident.any() else None,
+            }
+        )
+    return rows
 
 
 def _pictures(checkpoint: Path, val_set: SceneSamples, config, out: Path) -> list[str]:

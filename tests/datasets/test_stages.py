@@ -89,3 +89,18 @@ def test_each_stage_is_a_sample_with_the_labels_of_the_table_it_shows(staged):
         np.testing.assert_array_equal(data.grasps, record["grasps" + labels].reshape(-1, 5))
     with pytest.raises(configs.InputError, match="stack of stages"):
         train_dataset.load_scene(staged, scenes[0], "stages_heightmap_nerf")
+
+
+def test_evaluation_reports_the_top1_grasp_by_capture_stage(staged, tmp_path):
+    import radnet
+    from radnet import RadNet, RadNetConfig
+    from train.fit import evaluate
+
+    net = RadNet(RadNetConfig(location_widths=(2, 2), rotation_widths=(1, 1, 1, 1), patch_px=16))
+    checkpoint = radnet.save(net, tmp_path / "net.ckpt")
+    overrides = {"train": {"heightmap_key": "stages_heightmap_nerf", "val_split": "train", "n_pictures": 0}}
+    result = evaluate(tiny_config(**STAGED, **overrides), checkpoint, staged, tmp_path / "eval")
+    stages = [(row["pass"], row["frames"]) for row in result["by_stage"]]
+    assert stages == [(0, 2), (0, 4), (0, 6), (1, 2), (1, 4)]
+    assert result["scenes"] == 10 and sum(row["samples"] for row in result["by_stage"]) <= 10
+    assert all(row["stop_share"] is None or 0 <= row["stop_share"] <= 1 for row in result["by_stage"])
