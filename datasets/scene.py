@@ -108,16 +108,24 @@ class Scene:
                     "T_world_obj": np.asarray(obj.T_world_obj).tolist(),
                 }
             )
-        data = {"seed": self.seed, "objects": records, **(extra or {})}
+        data = {"format": SCENE_FORMAT, "version": SCENE_VERSION, "seed": self.seed, "objects": records}
+        data.update(extra or {})
         atomic_write(folder / "scene.json", json.dumps(data, indent=1))
 
     @classmethod
     def load(cls, folder: Path) -> "Scene":
+        """The scene of a folder `save` wrote; an InputError naming the file if its `scene.json` is not one
+        (missing, another tool's, or naming a mesh that is not there)."""
         folder = Path(folder)
         path = folder / "scene.json"
         if not path.is_file():
             raise InputError(f"{folder}: no scene.json (not a rendered scene folder)")
-        data = json.loads(path.read_text())
+        data = _scene_data(path)
+        if data is None:
+            raise InputError(f"{path} is not an evonerf scene (another tool's scene.json?)")
+        for r in data["objects"]:
+            if not (folder / r["mesh"]).is_file():
+                raise InputError(f"{path}: object {r['object_id']}'s mesh {r['mesh']} does not exist")
         objects = [
             SceneObject(
                 r["object_id"],
@@ -129,6 +137,34 @@ class Scene:
             for r in data["objects"]
         ]
         return cls(objects, data.get("seed"))
+
+
+SCENE_FORMAT = "evonerf.scene"
+"""the `format` a `scene.json` written by `Scene.save` names, so another tool's file is told apart"""
+SCENE_VERSION = 1
+"""its `version`; files from before the marker carry neither and read as version 0 when their layout is ours"""
+
+
+def _scene_data(path: Path) -> dict | None:
+    """The content of a `scene.json` this project wrote, or None for another tool's (or an unreadable one)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not isinstance(data, dict):
+        return None
+    if "format" in data:
+        return data if data["format"] == SCENE_FORMAT and data.get("version") == SCENE_VERSION else None
+    keys = {"object_id", "kind", "mesh", "T_world_obj"}
+    objects = data.get("objects")
+    ours = isinstance(objects, list) and all(isinstance(o, dict) and keys <= o.keys() for o in objects)
+    return data if ours else None
+
+
+def has_scene(folder: Path) -> bool:
+    """Whether `folder` holds a `scene.json` that `Scene.load` reads (ours, not another tool's of the same name)."""
+    path = Path(folder) / "scene.json"
+    return path.is_file() and _scene_data(path) is not None
 
 
 def resting_side(T_world_obj: np.ndarray) -> str:

@@ -126,6 +126,17 @@ def _picture(path: Path, panels: list[tuple[str, np.ndarray]]) -> None:
     plt.close(fig)
 
 
+def _ground_truth(folder: Path):
+    """The `Scene` of a simulated capture (its `scene.json`), or None: no such file, or another tool's."""
+    from datasets.scene import Scene, has_scene
+
+    if has_scene(folder):
+        return Scene.load(folder)
+    if (folder / "scene.json").is_file():
+        log.info("%s is not an evonerf scene: fitting without ground truth", folder / "scene.json")
+    return None
+
+
 def run(args: argparse.Namespace, config: Config) -> None:
     import torch
 
@@ -135,6 +146,7 @@ def run(args: argparse.Namespace, config: Config) -> None:
 
     torch.set_num_threads(max(torch.get_num_threads(), 1))
     capture = read_capture(args.scene_dir)
+    scene = _ground_truth(args.scene_dir)  # read before training: a broken one stops here, not after the fit
     steps = config.nerf.steps if args.steps is None else args.steps
     if steps < 0:
         raise InputError(f"--steps must be at least 0, got {steps}")
@@ -182,11 +194,9 @@ def run(args: argparse.Namespace, config: Config) -> None:
     np.save(args.out / "heightmap.npy", heightmap)
     panels = [("heightmap (m above table)", heightmap)]
     heightmap_err = floaters = objects = None
-    if (args.scene_dir / "scene.json").is_file():  # a simulated capture: its meshes give the true heights
+    if scene is not None:  # a simulated capture: its meshes give the true heights
         from datasets.heightmap import floater_fraction, footprint_error, gt_heightmap, object_errors
-        from datasets.scene import Scene
 
-        scene = Scene.load(args.scene_dir)
         truth = gt_heightmap(scene, spec, config.nerf.depth_max_height_m)
         heightmap_err = footprint_error(heightmap, truth)
         floaters = floater_fraction(heightmap, truth)

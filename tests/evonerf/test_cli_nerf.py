@@ -11,8 +11,8 @@ from evonerf.camera import Capture, Frame, write_capture
 from evonerf.cli import main
 
 
-def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
-    scene = tmp_path / "scene"
+def _write_capture(scene):
+    """A 9-view capture of the analytic test scene, with true depth."""
     (scene / "images").mkdir(parents=True)
     (scene / "depth").mkdir()
     cameras = ring_cameras(9, width=24, height=18)
@@ -25,18 +25,17 @@ def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
         np.save(scene / "depth" / f"{i:04d}.npy", depth.astype(np.float32))
         frames.append(Frame(f"images/{i:04d}.png", camera.T_world_cam, depth_path=f"depth/{i:04d}.npy"))
     write_capture(scene, Capture(cameras[0].K, 24, 18, frames))
+
+
+SMALL_FIT = ["--steps", "2", "--no-progress", "--nerf.grid-resolution", "16", "--nerf.rays-per-batch", "64"]
+SMALL_FIT += ["--nerf.tv-points", "64", "--heightmap.size-px", "8"]
+
+
+def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
+    scene = tmp_path / "scene"
+    _write_capture(scene)
     out = tmp_path / "run"
-    argv = ["nerf", "fit", str(scene), "--steps", "2", "--out", str(out), "--no-progress"]
-    argv += [
-        "--nerf.grid-resolution",
-        "16",
-        "--nerf.rays-per-batch",
-        "64",
-        "--nerf.tv-points",
-        "64",
-        "--heightmap.size-px",
-        "8",
-    ]
+    argv = ["nerf", "fit", str(scene), "--out", str(out), *SMALL_FIT]
     assert main(argv) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 2 and metrics["heldout_frames"] == [4]
@@ -53,6 +52,20 @@ def test_nerf_fit_writes_a_run_folder(tmp_path, capsys):
     assert len(list(again.glob("rgb_*.png"))) == 9
     assert main(["nerf", "render", str(tmp_path), "--cameras", str(scene), "--out", str(again)]) == 2
     assert "no such NeRF field file" in capsys.readouterr().err
+
+
+def test_another_tools_scene_json_is_ignored_and_a_broken_own_one_stops_before_training(tmp_path, capsys):
+    scene = tmp_path / "scene"
+    _write_capture(scene)
+    (scene / "scene.json").write_text(json.dumps({"objects": [{"name": "cup", "position": [0, 0, 0]}]}))
+    assert main(["nerf", "fit", str(scene), "--out", str(tmp_path / "run"), *SMALL_FIT]) == 0
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["heightmap_median_error_footprints_m"] is None
+    own = {"format": "evonerf.scene", "version": 1, "seed": 0, "objects": []}
+    own["objects"].append({"object_id": 1, "kind": "tumbler", "mesh": "meshes/01_tumbler.ply", "T_world_obj": []})
+    (scene / "scene.json").write_text(json.dumps(own))
+    assert main(["nerf", "fit", str(scene), "--out", str(tmp_path / "broken"), *SMALL_FIT]) == 2
+    assert "meshes/01_tumbler.ply does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "broken" / "field.pt").exists()  # it stopped before the fit
 
 
 def test_nerf_fit_names_a_missing_folder(tmp_path, capsys):
