@@ -3,6 +3,12 @@
 `index.jsonl` is the source of truth: one JSON line a scene, appended (and flushed to disk) only after
 the scene file is in place, so a killed job leaves every listed "ok" scene whole. A scene that failed
 is listed with `"status": "failed"` and its error. Later lines for an id supersede earlier ones.
+
+A scene of a staged fit (`dataset.stage_every` >= 1, `datasets.stages`) adds: `stages_heightmap_nerf` (S, H, W)
+float32, one heightmap per NeRF state kept; `stages_pass` (S,) int8, 0 = the table as composed, 1 = after one object
+was taken away; `removed_object_id`, and that table's `heightmap_gt_after`, `grasps_after`, `quality_after`,
+`object_ids_after`; `meta["stages"]` gives each state's pass, frames, frames_held and NeRF steps, and the index line
+its count (`stages`). `heightmap_nerf` is then the composed table's state after all its frames.
 """
 
 from __future__ import annotations
