@@ -3,7 +3,9 @@
 Per scene (Evo-NeRF B): compose 1–3 objects (from the mesh library's meshes of the scene's split), recall
 or make their grasp labels (`datasets.library`), render the capture views with pose noise,
 fit a NeRF for 1000 steps, render its top-down heightmap at transmittance 0.9 beside the ray-cast
-ground truth, project the labels, write the record. Scenes run in parallel on local processes or
+ground truth, project the labels, write the record. With `dataset.stage_every` (the cpu preset) the NeRF is fitted
+as the decluttering loop fits it, frame by frame, and a heightmap is kept at each of its checks and after an object
+is taken away (`datasets.stages`): many training heightmaps from one fit. Scenes run in parallel on local processes or
 on a Ray cluster; `index.jsonl` makes a killed run resumable.
 """
 

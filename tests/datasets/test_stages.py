@@ -104,3 +104,13 @@ def test_evaluation_reports_the_top1_grasp_by_capture_stage(staged, tmp_path):
     assert stages == [(0, 2), (0, 4), (0, 6), (1, 2), (1, 4)]
     assert result["scenes"] == 10 and sum(row["samples"] for row in result["by_stage"]) <= 10
     assert all(row["stop_share"] is None or 0 <= row["stop_share"] <= 1 for row in result["by_stage"])
+
+
+@pytest.mark.parametrize(
+    "option, value", [("stage_every", -1), ("steps_per_frame", 0), ("reset_frames", -2), ("n_views", 0)]
+)
+def test_a_staged_option_no_scene_can_take_is_refused_before_any_scene(tmp_path, option, value):
+    config = tiny_config(dataset={**STAGED["dataset"], option: value})
+    with pytest.raises(configs.InputError, match=f"dataset.{option}"):
+        generate(tmp_path / "d", 1, config, progress=False)
+    assert not (tmp_path / "d").exists()
