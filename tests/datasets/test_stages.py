@@ -114,3 +114,12 @@ def test_a_staged_option_no_scene_can_take_is_refused_before_any_scene(tmp_path,
     with pytest.raises(configs.InputError, match=f"dataset.{option}"):
         generate(tmp_path / "d", 1, config, progress=False)
     assert not (tmp_path / "d").exists()
+
+
+def test_without_stages_a_scene_keeps_one_heightmap_of_all_its_views(tmp_path):
+    generate(tmp_path, 1, tiny_config(dataset={"stage_every": 0}), progress=False)
+    (record,) = records(tmp_path).values()
+    assert record["heightmap_nerf"].shape == (32, 32)
+    assert not any(name.startswith("stages_") or name.endswith("_after") for name in record)
+    assert json.loads(str(record["meta"]))["stages"] is None
+    assert [e.stage for e in train_dataset.read_index(tmp_path, stages=True)] == [None]
