@@ -335,7 +335,7 @@ def _pictures(checkpoint: Path, val_set: SceneSamples, config, out: Path) -> lis
             fit=config.grasps.fit,
         )
         spec = HeightmapSpec(scene.heightmap_m.shape[0], metres_per_px)
-        name = f"val_{entry.id}.png"
+        name = f"val_{entry.id}.png" if entry.stage is None else f"val_{entry.id}_stage{entry.stage}.png"
         draw_grasps(out / name, scene.heightmap_m, heatmap, grasps, spec, title=f"scene {entry.id}")
         names.append(name)
     return names
