@@ -118,11 +118,12 @@ def _planners(net, store, scene, k: int, config) -> dict:
     return planners
 
 
-def _dataset_stages(root: Path, k: int, overrides: dict, net, store) -> dict:
+def _dataset_stages(root: Path, k: int, overrides: dict, net, label_cache: Path) -> dict:
     """Each held-out record's last NeRF state of each pass (all its frames), planned on and executed."""
     import configs
+    from configs import InputError
     from datasets.generate import GeneratorConfig
-    from datasets.library import MeshLibrary
+    from datasets.library import MeshLibrary, TopDownLabels
     from datasets.stages import removed_scene
     from evonerf.config import Config
     from radnet.heightmap import HeightmapSpec
@@ -133,8 +134,12 @@ def _dataset_stages(root: Path, k: int, overrides: dict, net, store) -> dict:
     d = info.dataset
     library = MeshLibrary(tuple(info.scene.kinds), d.meshes_per_kind, d.test_meshes_per_kind, d.library_seed)
     spec = HeightmapSpec.from_config(info.heightmap)
+    store = TopDownLabels(info.grasps, spec.metres_per_px, d.library_seed, label_cache)  # the dataset's own labels
     rows = {}
-    for entry in read_index(root, "test"):
+    entries = [e for e in read_index(root, "test") if e.stages]
+    if not entries:
+        raise InputError(f"{root}: no held-out record of a staged fit (made with --dataset.stage-every)")
+    for entry in entries:
         with np.load(root / entry.file) as data:
             record = {key: data[key] for key in data.files}
         meta = json.loads(str(record["meta"]))
@@ -177,10 +182,10 @@ def main() -> None:
     overrides = config_overrides(args.overrides)
     net = radnet.load(args.checkpoint)
     config = configs.resolve(Config, "cpu", overrides)
-    store = TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.seed, args.label_cache)
     if args.dataset is not None:
-        rows = _dataset_stages(args.dataset, args.k, overrides, net, store)
+        rows = _dataset_stages(args.dataset, args.k, overrides, net, args.label_cache)
     else:
+        store = TopDownLabels(config.grasps, config.heightmap.metres_per_px, config.seed, args.label_cache)
         fits = [fit for tag in args.tags for fit in sorted((args.work / "fits" / tag).glob("*/field.pt"))]
         if not fits:
             parser.error(f"no fits (field.pt) under {args.work}/fits/{{{','.join(args.tags)}}}/")

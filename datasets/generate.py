@@ -61,7 +61,8 @@ class DatasetConfig:
     """How the Rad-Net dataset is generated."""
 
     n_views: int = 52
-    """capture views rendered per scene — 52 recorded views, Evo-NeRF B (which rendered fewer); 24 in the cpu preset"""
+    """capture views rendered per scene — 52 recorded views, Evo-NeRF B (which rendered fewer); with `stage_every`,
+    the frames of the staged capture (the loop's trajectory has 52)"""
     nerf_steps: int = 1000
     """NeRF training steps per scene — 1000, Evo-NeRF B"""
     depth_source: Literal["nerf", "gt"] = "nerf"
@@ -334,6 +335,8 @@ def _staged_arrays(scene, look, config, store, spec, render_seq, nerf_seq, secon
 
     removal_seq, fit_seq = nerf_seq.spawn(2)
     removed = scene.objects[int(np.random.default_rng(removal_seq).integers(len(scene.objects)))].object_id
+    if len(scene.objects) == 1:
+        removed = None  # the loop plans on no bare table: its last object gone, the round is over
     stages, views, fit_seconds = staged_heightmaps(
         scene, look, config, np.random.default_rng(render_seq), int(fit_seq.generate_state(1)[0]), removed
     )
@@ -346,7 +349,7 @@ def _staged_arrays(scene, look, config, store, spec, render_seq, nerf_seq, secon
         "preview_rgb": _preview(views),
     }
     facts = [{"pass": s.pass_index, "frames": s.frames, "frames_held": s.frames_held, "steps": s.steps} for s in stages]
-    if len(composed) < len(stages):
+    if removed is not None and len(composed) < len(stages):
         after = removed_scene(scene, removed)
         grasps, quality, object_ids = label_scene(after, store, spec)
         arrays.update(
@@ -440,6 +443,14 @@ def _coverage(objects: list[dict]) -> dict:
     }
 
 
+def _normalised(config_data) -> dict | None:
+    """A `dataset.yaml`'s config as this code writes it: fields added since it was made take their defaults."""
+    try:
+        return configs.to_dict(configs.from_dict(GeneratorConfig, config_data or {}))
+    except configs.ConfigError:  # a field this code does not know: made by other code
+        return None
+
+
 def _check(d: DatasetConfig) -> None:
     """Refuse a dataset config that no scene could be made with, before any scene starts."""
     if d.n_views < 1:
@@ -479,7 +490,7 @@ def generate(
     info_path = root / "dataset.yaml"
     if info_path.is_file():
         previous = yaml.safe_load(info_path.read_text()) or {}
-        if previous.get("config") != config_data:
+        if _normalised(previous.get("config")) != config_data:
             raise InputError(
                 f"{root} holds a dataset made with another config; resume with the same options or use a new --out"
             )

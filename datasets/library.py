@@ -67,6 +67,8 @@ class MeshLibrary:
 
     def mesh(self, name: str) -> trimesh.Trimesh:
         """The library mesh a scene record names (`wineglass/03`)."""
+        if not isinstance(name, str):  # a record of fresh or user meshes names none
+            raise InputError(f"the record names no library mesh ({name!r}): its meshes were not the library's")
         kind, _, index = name.partition("/")
         try:
             return self.meshes[kind][int(index)]

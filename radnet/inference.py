@@ -244,10 +244,16 @@ def predict_geometry(
     centres = torch.from_numpy(np.stack([np.zeros_like(ui), vi, ui], axis=1)).to(x.device)
     was_training = net.training
     net.eval()
-    _, geometry = net.rotation_heads(extract_patches(x, centres, net.config.patch_px))
+    chunk = 256  # patches a pass: a scene's labels run to thousands
+    geometry = np.concatenate(
+        [
+            net.rotation_heads(extract_patches(x, centres[i : i + chunk], net.config.patch_px))[1].cpu().numpy()
+            for i in range(0, len(centres), chunk)
+        ]
+    )
     net.train(was_training)
     bins = groups.angle_to_bin(theta, net.bins)
-    z_m, width_m = geometry.cpu().numpy()[np.arange(len(ui)), :, bins].T
+    z_m, width_m = geometry[np.arange(len(ui)), :, bins].T
     return z_m.astype(np.float64), width_m.astype(np.float64)
 
 

@@ -142,11 +142,13 @@ def load_scene(root: str | Path, entry: SceneEntry, heightmap_key: str = "height
             arrays = {k: data[k] for k in data.files}
     except Exception as error:  # zipfile / numpy raise several types for a damaged file
         raise InputError(f"scene file {path} cannot be read ({type(error).__name__}: {error})") from None
+    if heightmap_key.endswith("_after"):  # no labels of its own: read through the stages, which pair them
+        raise InputError(f"{heightmap_key} is the table after a removal; train on it with stages_heightmap_nerf")
     for key in (heightmap_key, "grasps", "quality"):
         if key not in arrays:
             hint = ""
-            if key.startswith("heightmap"):
-                others = sorted(k for k in arrays if k.startswith("heightmap"))
+            if key.startswith(("heightmap", "stages_")):
+                others = sorted(k for k in arrays if k.startswith(("heightmap", "stages_heightmap")))
                 hint = f" (it has {', '.join(others)}: choose one with --train.heightmap-key)" if others else ""
             raise InputError(f"scene file {path} has no array '{key}'{hint}")
     heightmap = arrays[heightmap_key].astype(np.float32)

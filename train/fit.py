@@ -165,7 +165,8 @@ def _resumable(last: Path, net_config) -> str | None:
     if not last.is_file():
         return None
     saved = torch.load(last, map_location="cpu", weights_only=False)
-    if saved.get("radnet", {}).get("config") != configs.to_dict(net_config):
+    stored = {"grasp_geometry": False, **(saved.get("radnet", {}).get("config") or {})}  # as `radnet.load` reads it
+    if stored != configs.to_dict(net_config):
         raise InputError(f"{last} is a run of another Rad-Net architecture; use a new --out")
     log.info("resuming from %s (epoch %d done)", last, saved.get("epoch", -1) + 1)
     return str(last)

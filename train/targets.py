@@ -55,7 +55,8 @@ def geometry_targets(
     _, inverse = np.unique(v * shape[1] + u, return_inverse=True)
     targets = np.full((int(inverse.max(initial=-1)) + 1, 2, bins), np.nan, dtype=np.float32)
     cell = inverse * bins + k
-    order = np.lexsort((q, cell))  # by cell, then quality: each cell's best label comes last
+    # by cell, then quality, then depth: each cell's best label comes last, the deepest among equals (LabelPlanner's)
+    order = np.lexsort((-grasps[ok, 3], q, cell))
     best = order[np.r_[cell[order][1:] != cell[order][:-1], True]] if len(order) else order
     best = best[q[best] >= min_quality]
     targets[inverse[best], 0, k[best]] = grasps[ok][best, 3]

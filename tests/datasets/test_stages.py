@@ -15,7 +15,10 @@ from evonerf.declutter.loop import steps_per_frame
 from radnet.heightmap import HeightmapSpec
 from train import dataset as train_dataset
 
-STAGED = {"dataset": {"n_views": 6, "stage_every": 2, "steps_per_frame": 2, "reset_frames": 4}}
+STAGED = {
+    "dataset": {"n_views": 6, "stage_every": 2, "steps_per_frame": 2, "reset_frames": 4},
+    "scene": {"n_objects_min": 2, "n_objects_max": 2},
+}
 
 
 def test_stages_fall_every_n_frames_and_at_the_last():
@@ -110,10 +113,17 @@ def test_evaluation_reports_the_top1_grasp_by_capture_stage(staged, tmp_path):
     "option, value", [("stage_every", -1), ("steps_per_frame", 0), ("reset_frames", -2), ("n_views", 0)]
 )
 def test_a_staged_option_no_scene_can_take_is_refused_before_any_scene(tmp_path, option, value):
-    config = tiny_config(dataset={**STAGED["dataset"], option: value})
+    config = tiny_config(dataset={**STAGED["dataset"], option: value}, scene=STAGED["scene"])
     with pytest.raises(configs.InputError, match=f"dataset.{option}"):
         generate(tmp_path / "d", 1, config, progress=False)
     assert not (tmp_path / "d").exists()
+
+
+def test_a_lone_object_is_not_taken_away_for_a_second_pass(tmp_path):
+    """The loop plans on no bare table: the round ends with its last object."""
+    generate(tmp_path, 1, tiny_config(dataset=STAGED["dataset"], scene={"n_objects_max": 1}), progress=False)
+    (record,) = records(tmp_path).values()
+    assert record["stages_pass"].tolist() == [PASS_COMPOSED] * 3 and "removed_object_id" not in record
 
 
 def test_without_stages_a_scene_keeps_one_heightmap_of_all_its_views(tmp_path):
