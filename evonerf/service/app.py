@@ -51,9 +51,17 @@ class ApiError(Exception):
 
 
 # -- request bodies -------------------------------------------------------------------------------
+def _matrix(n: int):
+    """An n×n matrix as the schema states it: n rows of n numbers (a ragged one is a 422 naming the field)."""
+    return Annotated[list[Annotated[list[float], Field(min_length=n, max_length=n)]], Field(min_length=n, max_length=n)]
+
+
+Matrix3, Matrix4 = _matrix(3), _matrix(4)
+
+
 class CameraSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    K: list[list[float]] = Field(description="3×3 intrinsics, pixels (OpenCV)")
+    K: Matrix3 = Field(description="3×3 intrinsics, pixels (OpenCV)")
     width: int = Field(gt=0, le=8192, description="image width, pixels")
     height: int = Field(gt=0, le=8192, description="image height, pixels")
 
@@ -61,7 +69,7 @@ class CameraSpec(BaseModel):
 class SessionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     camera: CameraSpec
-    T_world_table: list[list[float]] = Field(
+    T_world_table: Matrix4 = Field(
         default_factory=lambda: np.eye(4).tolist(),
         description="4×4 pose of the table frame in the robot's world: origin on the table top at the workspace "
         "centre, z up",
@@ -78,7 +86,7 @@ class FrameIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     image: str = Field(description="base64 of the image file (png, jpeg) or of a .npy array (H, W, 3)")
     encoding: Literal["png", "jpeg", "npy"]
-    T_world_cam: list[list[float]] = Field(description="4×4 camera-to-world pose, OpenCV axes")
+    T_world_cam: Matrix4 = Field(description="4×4 camera-to-world pose, OpenCV axes")
     timestamp: float | None = Field(None, description="capture time, seconds")
 
 
@@ -328,9 +336,11 @@ def create_app(service: Service) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request, exc: RequestValidationError):
         first = exc.errors()[0]
-        field = "body" if first["type"] == "json_invalid" else ".".join(str(p) for p in first["loc"] if p != "body")
+        where = [str(p) for p in first["loc"] if p != "body"]
+        # the field is named as the schema names it (`camera.K`); the message says which element (`camera.K.0`)
+        field = "body" if first["type"] == "json_invalid" else ".".join(p for p in where if not p.isdigit())
         field = field or "body"
-        return error(422, field, f"{field}: {first['msg']}")
+        return error(422, field, f"{'.'.join(where) or field}: {first['msg']}")
 
     @app.exception_handler(Exception)
     async def _unexpected(request, exc: Exception):

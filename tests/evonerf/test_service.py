@@ -179,6 +179,7 @@ def test_bad_requests_get_a_json_error_naming_what_is_wrong(api):
     camera = dict(K=K.tolist(), width=W, height=H)
     as_json = key | {"content-type": "application/json"}
     unplanned = dict(grasp_id="p9-g0", success=True)
+    ragged = [[1.0, 0.0, 0.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
     cases = [
         (client.post(f"/sessions/{sid}x/frames", json=_frame(0), headers=key), 404, "session_id"),
         (client.post(f"/sessions/{sid}/frames", json=_frame(0)), 403, "X-Session-Key"),
@@ -187,6 +188,7 @@ def test_bad_requests_get_a_json_error_naming_what_is_wrong(api):
         (client.post(f"/sessions/{sid}/frames", content=b"x" * 500_000, headers=key), 413, "body"),
         (client.post(f"/sessions/{sid}/train", json={"steps": -1}, headers=key), 422, "steps"),
         (client.post("/sessions", json=dict(camera=dict(camera, K=[[1.0]]))), 422, "camera.K"),
+        (client.post("/sessions", json=dict(camera=dict(camera, K=ragged))), 422, "camera.K"),  # a 500 once
         (client.post("/sessions", json=dict(camera=camera, overrides={"nerf": {"lrr": 1}})), 422, "overrides"),
         (client.post("/sessions", json=dict(camera=camera, overrides={"sim": {}})), 422, "overrides.sim"),
         (client.post("/sessions", json=dict(camera=camera, T_world_table=[[0.0] * 4] * 4)), 422, "T_world_table"),
