@@ -71,7 +71,11 @@ class PredictConfig:
     peaks_per_grasp: int = 4
     """location peaks fitted per grasp asked for; peaks the hand cannot take are skipped — our choice"""
     grasp_height: Literal["fit", "net"] = "net"
-    """how the hand takes a grasp: net — at the pad height and width a net with `radnet.grasp_geometry` predicts,
-    checked only where a NeRF's heightmap can be trusted (`radnet.hand.place_top_down`: table, palm, stroke); fit —
-    the heightmap's own fit (`radnet.hand.fit_top_down`), as the labels were made; a net without the geometry
-    head always fits — our choice"""
+    """how the hand takes a grasp: net — where the heightmap's fit disagrees with the pad height a net with
+    `radnet.grasp_geometry` predicts (or refuses), at that height and width, checked only where a NeRF's heightmap can
+    be trusted (`radnet.hand.place_top_down`: table, palm, stroke); fit — the heightmap's own fit
+    (`radnet.hand.fit_top_down`), as the labels were made; a net without the geometry head always fits — our choice"""
+    fit_agreement_m: float = 0.01
+    """with grasp_height net: where the heightmap's fit puts the pads within this of the net's height, the fit is
+    taken (centred on the run, the fingers kept clear), metres — our choice (half a pad): on 8 held-out scenes'
+    NeRF states the net's placement alone lifted 14 of 34, 19 of them approach collisions (docs/radnet_nerf.md)"""

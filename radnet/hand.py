@@ -131,6 +131,14 @@ class FittedGrasps:
     spec: HeightmapSpec
     """the grid the pixel coordinates are on"""
 
+    def where(self, take: np.ndarray, other: "FittedGrasps") -> "FittedGrasps":
+        """Grasp by grasp: `other`'s where `take` (N,) is true, these elsewhere (the same candidates and grid)."""
+        fields = {}
+        for name in ("valid", "u", "v", "theta", "z", "width", "opening", "finger_clearance", "contacts_uv"):
+            mine, theirs = getattr(self, name), getattr(other, name)
+            fields[name] = np.where(take.reshape(-1, *[1] * (mine.ndim - 1)), theirs, mine)
+        return FittedGrasps(**fields, spec=self.spec)
+
     def grasp(self, i: int, confidence: float) -> TopDownGrasp:
         """Fitted grasp `i` (which must be valid) as a world-frame `TopDownGrasp`, width = the run's."""
         x, y = self.spec.pixel_to_world(self.u[i], self.v[i])
@@ -279,9 +287,10 @@ def place_top_down(
     A NeRF's heightmap of glass is right about its tops (rims, the table) and wrong about what lies under them (an
     upright glass reads filled to its rim): `fit_top_down` would refuse a rim pinch whose inner finger goes into
     that fill. Here the height and width come from elsewhere (Rad-Net's geometry head, `RadNet.grasp_geometry`),
-    and only what the tops decide is kept: the width must fit the stroke, and the hand is raised where the finger
-    tips would not clear the table or the palm, a finger length above them, would not clear everything under it.
-    The hand stays on the given location.
+    and only what the tops decide is kept: the width must fit the stroke, one open finger must come down clear of
+    everything under it (the outside of the rim; the other may go into the fill), and the hand is raised where the
+    finger tips would not clear the table or the palm, a finger length above them, would not clear everything under
+    it. The hand stays on the given location.
 
     Args:
         heightmap_m: (H, W) height above the table, metres, NaN = nothing seen; the grid of `spec`.
@@ -294,8 +303,8 @@ def place_top_down(
         config: clearances.
 
     Returns:
-        the grasps, same order, at the heights asked for or raised; `finger_clearance` is NaN (the heightmap under
-        the fingers is not read).
+        the grasps, same order, at the heights asked for or raised; `finger_clearance` is NaN (one finger's is not
+        read).
     """
     config = config or FitConfig()
     check_gripper(gripper)
@@ -311,6 +320,12 @@ def place_top_down(
     tips = np.maximum(z - g.pad_length_m / 2, np.maximum(config.table_clearance_m, palm_low))
     z = tips + g.pad_length_m / 2
     valid = np.isfinite(z) & np.isfinite(width) & (width <= g.max_width_m - 2 * config.clearance_m + _EPS_M)
+    # One open finger must come down clear: the outside of a rim the NeRF may have filled inside, where the other
+    # goes; a location on top of a solid, with both fingers over it, is refused.
+    opening = np.minimum(width + 2 * g.open_margin_m, g.max_width_m)
+    under = [_finger_max(height, p, u, v, cos, sin, sign * opening / 2, g) for sign in (-1.0, 1.0)]
+    lowest = np.minimum(*under)
+    valid &= (lowest <= tips - config.clearance_m + _EPS_M) | (lowest <= 0.0)  # bare table: the table clearance
     axis = np.stack([cos, -sin], axis=1)  # world (cos, sin) in pixel axes
     half = width / 2 / p
     contacts = np.stack(
@@ -333,6 +348,18 @@ def place_top_down(
         contacts_uv=contacts * nan[:, None, None],
         spec=spec,
     )
+
+
+def _finger_max(height, p, cu, cv, cos, sin, inner_m, g: GripperConfig) -> np.ndarray:
+    """(N,) highest point under an open finger whose inner face lies `inner_m` (signed, (N,)) along the closing axis
+    from the grasp centre (cu, cv)."""
+    a = np.arange(0.0, g.finger_thickness_m / p + 1e-9, _STEP_PX)  # from the inner face outwards, pixels
+    b = np.arange(-g.finger_width_m / 2 / p, g.finger_width_m / 2 / p + 1e-9, _STEP_PX)
+    A, B = (x.ravel()[None] for x in np.meshgrid(a, b, indexing="ij"))
+    A = inner_m[:, None] / p + np.sign(inner_m)[:, None] * A
+    U = cu[:, None] + A * cos[:, None] - B * sin[:, None]
+    V = cv[:, None] - A * sin[:, None] - B * cos[:, None]
+    return _lookup(height, U, V).max(axis=1)
 
 
 def _palm_max(height, p, cu, cv, cos, sin, g: GripperConfig) -> np.ndarray:

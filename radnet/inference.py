@@ -154,10 +154,11 @@ def predict(
 ) -> list[TopDownGrasp]:
     """The `k` best top-down grasps of a heightmap, best first (fewer if fewer object pixels give one).
 
-    Rad-Net says where and at which angle. How the hand takes it: with a geometry head (`RadNet.has_geometry`) and
-    `config.grasp_height` net, at the pad height and width the net predicts for that bin, kept where
-    `radnet.hand.place_top_down`'s checks pass; else as `radnet.hand.fit_top_down` fits it to the heightmap (height,
-    opening, the run's middle), the rule the labels were made with. Locations the hand cannot take are skipped.
+    Rad-Net says where and at which angle. How the hand takes it: as `radnet.hand.fit_top_down` fits it to the
+    heightmap (height, opening, the run's middle), the rule the labels were made with; with a geometry head
+    (`RadNet.has_geometry`) and `config.grasp_height` net, only where that fit puts the pads within
+    `config.fit_agreement_m` of the height the net predicts for the bin — elsewhere at the net's height and width,
+    as `radnet.hand.place_top_down` places it. Locations the hand cannot take are skipped.
 
     Args:
         net: a `RadNet` (or its `export()`), used in eval mode.
@@ -207,11 +208,14 @@ def predict(
     bins = best_bin.cpu().numpy()[order]
     theta = groups.bin_angles(net.bins)[bins] % math.pi
     gripper = gripper or GripperConfig()
+    fitted = fit_top_down(h, spec, us, vs, theta, gripper, fit)
     if geometry is not None and config.grasp_height == "net":
         z_m, width_m = geometry.cpu().numpy()[order, :, bins].T
-        fitted = place_top_down(h, spec, us, vs, theta, z_m, width_m, gripper, fit)
-    else:
-        fitted = fit_top_down(h, spec, us, vs, theta, gripper, fit)
+        placed = place_top_down(h, spec, us, vs, theta, z_m, width_m, gripper, fit)
+        # where the heightmap's own fit agrees with the net's height, the fit (it centres the hand on the run and
+        # keeps the fingers clear); where it refuses or disagrees, as over a glass a NeRF filled, the net's placement
+        agrees = fitted.valid & (np.abs(fitted.z - z_m) <= config.fit_agreement_m)
+        fitted = placed.where(agrees, fitted)
     grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]
 

@@ -116,3 +116,10 @@ def test_a_placed_grasp_keeps_the_checks_the_tops_decide():
     assert _place(table, 0.0, 0.0, 0.0, 0.03, stroke).valid[0]
     assert not _place(table, 0.0, 0.0, 0.0, 0.03, stroke + 0.001).valid[0]  # wider than the jaws open
     assert not _place(table, 0.0, 0.0, 0.0, np.nan, 0.01).valid[0]
+
+
+def test_a_placed_grasp_needs_one_open_finger_clear_of_what_lies_under_it():
+    x, y = SPEC.pixel_centres_world()
+    filled = np.where(np.hypot(x, y) < 0.034, 0.08, 0.0).astype(np.float32)
+    assert _place(filled, 0.032, 0.0, 0.0, 0.07, 0.004).valid[0]  # the outer finger comes down beside the glass
+    assert not _place(filled, 0.0, 0.0, 0.0, 0.07, 0.004).valid[0]  # on top of the solid: both fingers land on it
