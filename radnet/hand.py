@@ -343,7 +343,7 @@ def place_top_down(
         theta=theta % math.pi,
         z=z * nan,
         width=width * nan,
-        opening=np.minimum(width + 2 * g.open_margin_m, g.max_width_m) * nan,
+        opening=opening * nan,
         finger_clearance=np.full(len(u), np.nan),
         contacts_uv=contacts * nan[:, None, None],
         spec=spec,
