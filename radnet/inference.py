@@ -157,8 +157,9 @@ def predict(
     Rad-Net says where and at which angle. How the hand takes it: as `radnet.hand.fit_top_down` fits it to the
     heightmap (height, opening, the run's middle), the rule the labels were made with; with a geometry head
     (`RadNet.has_geometry`) and `config.grasp_height` net, only where that fit puts the pads within
-    `config.fit_agreement_m` of the height the net predicts for the bin — elsewhere at the net's height and width,
-    as `radnet.hand.place_top_down` places it. Locations the hand cannot take are skipped.
+    `config.fit_agreement_m` of the height the net predicts for the bin or the net's own placement is refused —
+    elsewhere at the net's height and width, as `radnet.hand.place_top_down` places it. Locations the hand cannot
+    take either way are skipped.
 
     Args:
         net: a `RadNet` (or its `export()`), used in eval mode.
@@ -213,8 +214,9 @@ def predict(
         z_m, width_m = geometry.cpu().numpy()[order, :, bins].T
         placed = place_top_down(h, spec, us, vs, theta, z_m, width_m, gripper, fit)
         # where the heightmap's own fit agrees with the net's height, the fit (it centres the hand on the run and
-        # keeps the fingers clear); where it refuses or disagrees, as over a glass a NeRF filled, the net's placement
-        agrees = fitted.valid & (np.abs(fitted.z - z_m) <= config.fit_agreement_m)
+        # keeps the fingers clear); where it refuses or disagrees, as over a glass a NeRF filled, the net's placement;
+        # where that is refused, the fit if it holds one
+        agrees = fitted.valid & ((np.abs(fitted.z - z_m) <= config.fit_agreement_m) | ~placed.valid)
         fitted = placed.where(agrees, fitted)
     grasps = [fitted.grasp(i, prob[peaks[i]]) for i in np.nonzero(fitted.valid)[0]]
     return grasps[:k]
