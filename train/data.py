@@ -130,13 +130,13 @@ def collate(samples: list[dict]) -> dict:
     return batch
 
 
+STAGES_PREFIX = "stages_"
+"""scene arrays named so hold one heightmap per NeRF state of a staged fit (DESIGN.md's format)"""
+
+
 def sample_entries(root: Path, split: str, heightmap_key: str) -> list[SceneEntry]:
     """The samples of a split: a scene each, or each of its NeRF states when the key names a stack of them."""
     return read_index(root, split, stages=heightmap_key.startswith(STAGES_PREFIX))
-
-
-STAGES_PREFIX = "stages_"
-"""scene arrays named so hold one heightmap per NeRF state of a staged fit (DESIGN.md's format)"""
 
 
 class RadNetDataModule(L.LightningDataModule):
